@@ -1,0 +1,111 @@
+"""The frozen robot model: constants only, no per-call data.
+
+A serial chain of N joints. Joint i (1..N) sits at a fixed placement in the
+frame of body i-1 (the base is body 0):
+
+    ^{i-1}T_{J_i}(q_i) = Xtree_i * M_z(q_i)
+
+where Xtree_i = (R_tree[i], p_tree[i]) is constant and M_z is the joint motion,
+a rotation about (revolute) or a translation along (prismatic) the local z axis.
+Every joint axis is the z axis of its joint frame: a URDF axis is rotated onto z
+when the model is built, and standard Denavit-Hartenberg is one way of filling
+the placements (see `from_dh`).  Body i is rigidly attached to joint frame J_i;
+its mass, centre of mass and central inertia are expressed in J_i.
+
+Glossary (the seed's symbols, Sec. III):
+    m_i      mass of augmented link i (link + motor it carries)      mass[i]
+    p_ci     CoM of augmented link i, in frame i                      com[i]
+    I_i      central inertia of augmented link i, in frame i          inertia[i]
+    B_i      drive inertia reflected through the gear                 B[i]
+    K_i      joint stiffness                                          K[i]
+    g        gravity acceleration in the base frame                   gravity
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+REVOLUTE, PRISMATIC = 0, 1
+DEFAULT_GRAVITY = (0.0, 0.0, -9.81)
+
+
+def rot_x(a: float) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def rot_z(a: float) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+@dataclass(frozen=True, eq=False)
+class Robot:
+    """Constants of an elastic-joint serial robot (arrays are read-only)."""
+
+    name: str
+    joint_names: tuple
+    joint_type: np.ndarray   # (N,) REVOLUTE | PRISMATIC
+    R_tree: np.ndarray       # (N, 3, 3) rotation of joint frame i in body i-1
+    p_tree: np.ndarray       # (N, 3) origin of joint frame i in body i-1
+    mass: np.ndarray         # (N,)
+    com: np.ndarray          # (N, 3) in joint frame i
+    inertia: np.ndarray      # (N, 3, 3) about the CoM, in joint frame i
+    B: np.ndarray            # (N,) drive inertia
+    K: np.ndarray            # (N,) joint stiffness
+    gravity: np.ndarray = field(default_factory=lambda: np.array(DEFAULT_GRAVITY))
+    R_tip: np.ndarray = field(default_factory=lambda: np.eye(3))   # tip frame in joint frame N
+    p_tip: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    source: dict = field(default_factory=dict)  # provenance (file names), not used by algorithms
+
+    def __post_init__(self):
+        for name in ("joint_type", "R_tree", "p_tree", "mass", "com", "inertia", "B", "K",
+                     "gravity", "R_tip", "p_tip"):
+            a = np.array(getattr(self, name), dtype=np.int64 if name == "joint_type" else float)
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
+        object.__setattr__(self, "joint_names", tuple(self.joint_names))
+
+    @property
+    def N(self) -> int:
+        return len(self.joint_names)
+
+    @property
+    def prismatic(self) -> np.ndarray:
+        return self.joint_type == PRISMATIC
+
+    def replace(self, **changes) -> "Robot":
+        """A copy with some constants changed (e.g. K for a stiffness study)."""
+        fields = {k: getattr(self, k) for k in self.__dataclass_fields__}
+        fields.update(changes)
+        return Robot(**fields)
+
+
+def from_dh(name, joint_names, joint_type, alpha, a, d, theta, mass, com_dh, inertia_dh,
+            B, K, gravity=DEFAULT_GRAVITY) -> Robot:
+    """Build the model from standard DH rows (seed Sec. III).
+
+    ^{i-1}T_i = Rz(theta_i) Tz(d_i) Tx(a_i) Rx(alpha_i), with q_i added to theta_i
+    (revolute) or d_i (prismatic).  Split it as
+        [A_{i-1}] [Rz(theta_i) Tz(d_i)] [Mz(q_i)] [A_i],   A_i = Tx(a_i) Rx(alpha_i),
+    so joint frame J_i = DH frame i-1 moved by the offsets and the joint motion, and
+    DH frame i = J_i * A_i.  Hence Xtree_i = A_{i-1} Rz(theta_i) Tz(d_i) (A_0 = identity),
+    link data given in DH frame i are mapped to J_i through A_i, and the tip frame
+    (DH frame N) is A_N in J_N.
+    """
+    n = len(joint_type)
+    R_tree, p_tree = np.zeros((n, 3, 3)), np.zeros((n, 3))
+    com, inertia = np.zeros((n, 3)), np.zeros((n, 3, 3))
+    R_prev, p_prev = np.eye(3), np.zeros(3)        # A_{i-1}
+    for i in range(n):
+        R_off, p_off = rot_z(theta[i]), np.array([0.0, 0.0, d[i]])
+        R_tree[i] = R_prev @ R_off
+        p_tree[i] = p_prev + R_prev @ p_off
+        R_A, p_A = rot_x(alpha[i]), np.array([a[i], 0.0, 0.0])
+        com[i] = R_A @ np.asarray(com_dh[i], float) + p_A
+        inertia[i] = R_A @ np.asarray(inertia_dh[i], float) @ R_A.T
+        R_prev, p_prev = R_A, p_A
+    return Robot(name=name, joint_names=joint_names, joint_type=joint_type, R_tree=R_tree,
+                 p_tree=p_tree, mass=mass, com=com, inertia=inertia, B=B, K=K,
+                 gravity=gravity, R_tip=R_prev, p_tip=p_prev)

@@ -1,0 +1,148 @@
+"""Result files: CSV and MCAP, written in chunks and atomically.
+
+A file is written under a temporary name beside its destination and renamed
+into place only when complete, so a failed or killed run never leaves a
+half-written file and never touches an existing one.
+"""
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+from . import __version__
+from .feedforward import NAMES, QUANTITIES
+
+FORMATS = ("csv", "mcap")
+TOPIC = "/ejnea/feedforward"
+SCHEMA_NAME = "ejnea.Feedforward"
+
+
+class OutputError(ValueError):
+    """A bad output path or format: names the path."""
+
+
+def output_format(path, fmt=None) -> str:
+    """The format from --format or from the file's extension."""
+    if fmt:
+        fmt = fmt.lower()
+        if fmt not in FORMATS:
+            raise OutputError(f"{path}: unknown format {fmt!r} (valid: csv, mcap)")
+        return fmt
+    ext = Path(path).suffix.lower().lstrip(".")
+    if ext not in FORMATS:
+        raise OutputError(f"{path}: cannot tell the format from the extension "
+                          f"'{Path(path).suffix}' (use .csv or .mcap, or --format)")
+    return ext
+
+
+@contextmanager
+def atomic_file(path):
+    """A binary file object that becomes `path` only if the block completes."""
+    path = Path(path)
+    if path.is_dir():
+        raise OutputError(f"{path}: is a directory")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent or ".")
+    except OSError as e:
+        raise OutputError(f"{path}: cannot write: {e.strerror or e}") from None
+    try:
+        with os.fdopen(fd, "wb") as f:
+            yield f
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+def _umask():
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def columns(N: int, names=NAMES):
+    return ["t"] + [f"{q}_{i}" for q in names for i in range(1, N + 1)]
+
+
+def units(robot):
+    """Unit of every quantity per joint, e.g. {'q': ['rad', ..., 'm'], ...}."""
+    pr = robot.prismatic
+    return {q: [pu if p else ru for p in pr] for q, _, ru, pu in QUANTITIES}
+
+
+# ---- CSV -------------------------------------------------------------------------------
+
+def write_csv(f, chunks, N: int):
+    """One header row, t first; '%r' gives the shortest text that round-trips a double."""
+    f.write((",".join(columns(N)) + "\n").encode())
+    row = ",".join(["%r"] * (1 + len(NAMES) * N)) + "\n"
+    for part in chunks:
+        f.write("".join(row % tuple(r) for r in part.table().tolist()).encode())
+
+
+# ---- MCAP ------------------------------------------------------------------------------
+
+def message_schema(robot) -> dict:
+    N = robot.N
+    u = units(robot)
+    props = {"t": {"type": "number", "description": "time, s"}}
+    for q, desc, _, _ in QUANTITIES:
+        props[q] = {"type": "array", "items": {"type": "number"}, "minItems": N, "maxItems": N,
+                    "description": f"{desc}; per joint, units {', '.join(u[q])}"}
+    return {"title": SCHEMA_NAME, "type": "object", "properties": props,
+            "required": list(props)}
+
+
+def metadata(robot, traj) -> dict:
+    return {"version": __version__, "robot": robot.name, "trajectory": traj.name,
+            "robot_file": str(robot.source.get("file", "")),
+            "trajectory_file": str(traj.source.get("file", "")),
+            "joint_names": json.dumps(list(robot.joint_names)),
+            "joint_types": json.dumps(["prismatic" if p else "revolute" for p in robot.prismatic]),
+            "units": json.dumps(units(robot)),
+            "samples": str(traj.num_samples), "sample_time": repr(traj.sample_time)}
+
+
+def write_mcap(f, chunks, robot, traj, attachments=()):
+    """Topic /ejnea/feedforward, JSON messages with a jsonschema schema, one per sample,
+    log_time = publish_time = t in ns; metadata 'ejnea'; the input files attached."""
+    from mcap.writer import CompressionType, Writer
+
+    N = robot.N
+    w = Writer(f, compression=CompressionType.ZSTD)
+    w.start(profile="", library=f"ejnea {__version__}")
+    schema = w.register_schema(SCHEMA_NAME, "jsonschema", json.dumps(message_schema(robot)).encode())
+    channel = w.register_channel(TOPIC, "json", schema)
+    arr = "[" + ",".join(["%r"] * N) + "]"
+    template = "{" + ",".join(['"t":%r'] + [f'"{q}":{arr}' for q in NAMES]) + "}"
+    seq = 0
+    for part in chunks:
+        for r in part.table().tolist():
+            ns = round(r[0] * 1e9)
+            w.add_message(channel, log_time=ns, data=(template % tuple(r)).encode(),
+                          publish_time=ns, sequence=seq)
+            seq += 1
+    w.add_metadata("ejnea", metadata(robot, traj))
+    now = time.time_ns()
+    for path in attachments:
+        p = Path(path)
+        w.add_attachment(create_time=now, log_time=now, name=p.name,
+                         media_type="application/yaml", data=p.read_bytes())
+    w.finish()
+
+
+def write_result(path, fmt, chunks, robot, traj, attachments=()):
+    """Write a feedforward result atomically as CSV or MCAP."""
+    with atomic_file(path) as f:
+        if fmt == "csv":
+            write_csv(f, chunks, robot.N)
+        else:
+            write_mcap(f, chunks, robot, traj, attachments)

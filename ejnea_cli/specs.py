@@ -1,0 +1,331 @@
+"""Robot and trajectory specs (YAML): loading and validation at the boundary.
+
+Every problem raises `SpecError`, whose text is `FILE: field.path: what is wrong`.
+Past this module the engine trusts its inputs.
+"""
+from __future__ import annotations
+
+import ast
+import difflib
+import math
+import operator
+import os
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from .model import PRISMATIC, REVOLUTE, DEFAULT_GRAVITY, Robot, from_dh
+from .trajectory import Trajectory
+
+
+class SpecError(ValueError):
+    """A bad input: names the file and the field."""
+
+    def __init__(self, source, field, message):
+        self.source, self.field, self.message = str(source), field, message
+        super().__init__(f"{self.source}: {field}: {message}" if field else f"{self.source}: {message}")
+
+
+# ---- reading ---------------------------------------------------------------------------
+
+def read_yaml(path_or_mapping, kind):
+    """(mapping, source name, directory) from a file path or an already-parsed mapping."""
+    if isinstance(path_or_mapping, dict):
+        return path_or_mapping, f"<{kind}>", Path.cwd()
+    path = Path(path_or_mapping)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except IsADirectoryError:
+        raise SpecError(path, None, "is a directory, not a YAML file") from None
+    except FileNotFoundError:
+        raise SpecError(path, None, "no such file") from None
+    except OSError as e:
+        raise SpecError(path, None, f"cannot read: {e.strerror or e}") from None
+    except UnicodeDecodeError:
+        raise SpecError(path, None, "not a text (UTF-8) file") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(e, "problem", None) or "invalid syntax"
+        raise SpecError(path, None, f"not valid YAML{where}: {problem}") from None
+    if data is None:
+        raise SpecError(path, None, "empty file")
+    if not isinstance(data, dict):
+        raise SpecError(path, None, f"expected a YAML mapping at the top level, got {_kind(data)}")
+    return data, str(path), path.parent
+
+
+def _kind(x):
+    return {dict: "a mapping", list: "a list", str: "a string", bool: "a boolean",
+            type(None): "nothing"}.get(type(x), "a number" if isinstance(x, (int, float)) else type(x).__name__)
+
+
+class Node:
+    """A mapping being read, with its field path, for precise errors."""
+
+    def __init__(self, data, source, path=""):
+        self.data, self.source, self.path = data, source, path
+
+    def error(self, field, message):
+        return SpecError(self.source, self.sub(field), message)
+
+    def sub(self, key):
+        if key is None:
+            return self.path or None
+        if isinstance(key, int):
+            return f"{self.path}[{key}]"
+        return f"{self.path}.{key}" if self.path else key
+
+    def check_keys(self, allowed, required=()):
+        if not isinstance(self.data, dict):
+            raise SpecError(self.source, self.path or None, f"expected a mapping, got {_kind(self.data)}")
+        for k in self.data:
+            if k not in allowed:
+                close = difflib.get_close_matches(str(k), allowed, n=1)
+                hint = f" (did you mean '{close[0]}'?)" if close else f" (valid: {', '.join(allowed)})"
+                raise self.error(str(k), f"unknown field{hint}")
+        for k in required:
+            if k not in self.data:
+                raise self.error(k, "missing required field")
+
+    def child(self, key):
+        return Node(self.data[key], self.source, self.sub(key))
+
+    def get(self, key, default=None):
+        return self.data.get(key, default)
+
+    def number(self, key, positive=False, nonneg=False, value=None):
+        v = parse_number(self.data[key] if value is None else value, self, key)
+        if positive and not v > 0:
+            raise self.error(key, f"must be > 0, got {v:g}")
+        if nonneg and v < 0:
+            raise self.error(key, f"must be >= 0, got {v:g}")
+        return v
+
+    def vector(self, key, length=None):
+        raw = self.data[key]
+        if not isinstance(raw, (list, tuple)):
+            raise self.error(key, f"expected a list of numbers, got {_kind(raw)}")
+        if length is not None and len(raw) != length:
+            raise self.error(key, f"expected {length} numbers, got {len(raw)}")
+        node = Node(raw, self.source, self.sub(key))
+        return np.array([parse_number(x, node, i) for i, x in enumerate(raw)])
+
+    def string(self, key):
+        v = self.data[key]
+        if not isinstance(v, str) or not v.strip():
+            raise self.error(key, f"expected a non-empty string, got {_kind(v)}")
+        return v
+
+    def list(self, key):
+        v = self.data[key]
+        if not isinstance(v, list):
+            raise self.error(key, f"expected a list, got {_kind(v)}")
+        if not v:
+            raise self.error(key, "must not be empty")
+        return [Node(x, self.source, f"{self.sub(key)}[{i}]") for i, x in enumerate(v)]
+
+
+# ---- numbers: plain, or a safe expression of pi ----------------------------------------
+
+_OPS = {ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: operator.mul,
+        ast.Div: operator.truediv, ast.Pow: operator.pow}
+
+
+def _eval(node):
+    if isinstance(node, ast.Expression):
+        return _eval(node.body)
+    if isinstance(node, ast.Constant) and type(node.value) in (int, float):
+        return float(node.value)
+    if isinstance(node, ast.Name) and node.id == "pi":
+        return math.pi
+    if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)):
+        v = _eval(node.operand)
+        return -v if isinstance(node.op, ast.USub) else v
+    if isinstance(node, ast.BinOp) and type(node.op) in _OPS:
+        return _OPS[type(node.op)](_eval(node.left), _eval(node.right))
+    raise ValueError
+
+
+def parse_number(raw, node, key):
+    """A finite float from a YAML number or a simple expression of pi ('pi/2', '-2*pi/3')."""
+    if isinstance(raw, bool) or raw is None or isinstance(raw, (list, dict)):
+        raise node.error(key, f"expected a number, got {_kind(raw)}")
+    if isinstance(raw, (int, float)):
+        v = float(raw)
+    elif isinstance(raw, str):
+        try:
+            if len(raw) > 100:
+                raise ValueError
+            v = _eval(ast.parse(raw.strip(), mode="eval"))
+        except (ValueError, SyntaxError, TypeError, ZeroDivisionError, OverflowError):
+            raise node.error(key, f"not a number or an expression of pi: {raw!r}") from None
+    else:
+        raise node.error(key, f"expected a number, got {_kind(raw)}")
+    if not math.isfinite(v):
+        raise node.error(key, f"must be finite, got {v}")
+    return v
+
+
+# ---- robot -----------------------------------------------------------------------------
+
+ROBOT_FIELDS = ("name", "gravity", "joints")
+JOINT_FIELDS = ("name", "type", "dh", "link", "drive")
+DH_FIELDS = ("alpha", "a", "d", "theta")
+LINK_FIELDS = ("mass", "com", "inertia")
+DRIVE_FIELDS = ("inertia", "stiffness")
+JOINT_TYPES = {"revolute": REVOLUTE, "prismatic": PRISMATIC}
+
+
+def inertia_matrix(node: Node, key) -> np.ndarray:
+    """Central inertia from [ixx ixy ixz iyy iyz izz] or a 3x3 list; symmetric positive
+    definite and satisfying the triangle inequality of principal moments."""
+    raw = node.data[key]
+    if isinstance(raw, list) and len(raw) == 3 and all(isinstance(r, list) for r in raw):
+        rows = Node(raw, node.source, node.sub(key))
+        I = np.array([rows.vector(i, 3) for i in range(3)])
+        if not np.allclose(I, I.T, rtol=0, atol=1e-12 + 1e-9 * np.abs(I).max()):
+            raise node.error(key, "3x3 inertia is not symmetric")
+        I = 0.5 * (I + I.T)
+    elif isinstance(raw, list) and len(raw) == 6:
+        xx, xy, xz, yy, yz, zz = node.vector(key, 6)
+        I = np.array([[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]])
+    else:
+        raise node.error(key, "expected 6 numbers [ixx, ixy, ixz, iyy, iyz, izz] or a 3x3 list")
+    lam = np.linalg.eigvalsh(I)
+    tol = 1e-9 * max(abs(lam).max(), 1e-300)
+    if lam[0] <= tol:
+        raise node.error(key, f"not positive definite (principal moments {', '.join(f'{x:.6g}' for x in lam)})")
+    if lam[0] + lam[1] < lam[2] - tol:
+        raise node.error(key, f"principal moments {', '.join(f'{x:.6g}' for x in lam)} break the "
+                              "triangle inequality (I1 + I2 >= I3)")
+    return I
+
+
+def robot_from_mapping(data, source, base_dir=None) -> Robot:
+    top = Node(data, source)
+    top.check_keys(ROBOT_FIELDS, required=("joints",))
+    name = top.string("name") if "name" in data else Path(source).stem
+    gravity = top.vector("gravity", 3) if "gravity" in data else np.array(DEFAULT_GRAVITY)
+    joints = top.list("joints")
+    cols = {k: [] for k in ("names", "types", "alpha", "a", "d", "theta", "mass", "com",
+                            "inertia", "B", "K")}
+    for i, j in enumerate(joints):
+        j.check_keys(JOINT_FIELDS, required=("type", "dh", "link", "drive"))
+        jname = j.string("name") if "name" in j.data else f"j{i + 1}"
+        if jname in cols["names"]:
+            raise j.error("name", f"duplicate joint name '{jname}'")
+        jtype = j.data["type"]
+        if jtype not in JOINT_TYPES:
+            raise j.error("type", f"unknown joint type {jtype!r} (valid: revolute, prismatic)")
+        dh = j.child("dh")
+        dh.check_keys(DH_FIELDS, required=DH_FIELDS)
+        link = j.child("link")
+        link.check_keys(LINK_FIELDS, required=LINK_FIELDS)
+        drive = j.child("drive")
+        drive.check_keys(DRIVE_FIELDS, required=DRIVE_FIELDS)
+        cols["names"].append(jname)
+        cols["types"].append(JOINT_TYPES[jtype])
+        for k in DH_FIELDS:
+            cols[k].append(dh.number(k))
+        cols["mass"].append(link.number("mass", positive=True))
+        cols["com"].append(link.vector("com", 3))
+        cols["inertia"].append(inertia_matrix(link, "inertia"))
+        cols["B"].append(drive.number("inertia", positive=True))
+        cols["K"].append(drive.number("stiffness", positive=True))
+    robot = from_dh(name, cols["names"], cols["types"], cols["alpha"], cols["a"], cols["d"],
+                    cols["theta"], cols["mass"], cols["com"], cols["inertia"], cols["B"],
+                    cols["K"], gravity)
+    return robot.replace(source={"file": source})
+
+
+def load_robot(path_or_mapping) -> Robot:
+    """A Robot from a YAML robot spec (path) or an already-parsed mapping."""
+    data, source, base = read_yaml(path_or_mapping, "robot")
+    return robot_from_mapping(data, source, base)
+
+
+# ---- trajectory ------------------------------------------------------------------------
+
+REST_FIELDS = ("name", "unit", "duration", "sample_time", "start", "goal")
+WAYPOINT_TRAJ_FIELDS = ("name", "unit", "sample_time", "waypoints")
+WAYPOINT_FIELDS = ("time", "position", "velocity", "acceleration", "jerk")
+UNITS = ("rad", "deg")
+
+
+def trajectory_from_mapping(data, source) -> Trajectory:
+    top = Node(data, source)
+    waypoint_form = "waypoints" in data
+    allowed = WAYPOINT_TRAJ_FIELDS if waypoint_form else REST_FIELDS
+    required = ("sample_time", "waypoints") if waypoint_form else ("duration", "sample_time", "start", "goal")
+    if waypoint_form and any(k in data for k in ("start", "goal", "duration")):
+        bad = next(k for k in ("start", "goal", "duration") if k in data)
+        raise top.error(bad, "not allowed beside 'waypoints' (use one form: rest-to-rest or waypoints)")
+    top.check_keys(allowed, required)
+    name = top.string("name") if "name" in data else Path(source).stem
+    unit = data.get("unit", "rad")
+    if unit not in UNITS:
+        raise top.error("unit", f"unknown unit {unit!r} (valid: rad, deg)")
+    dt = top.number("sample_time", positive=True)
+    if waypoint_form:
+        nodes = top.list("waypoints")
+        times, knots = [], []
+        n = None
+        for w in nodes:
+            w.check_keys(WAYPOINT_FIELDS, required=("time", "position"))
+            p = w.vector("position", n)
+            n = len(p)
+            if n == 0:
+                raise w.error("position", "must not be empty")
+            knots.append([p] + [w.vector(k, n) if k in w.data else np.zeros(n)
+                                for k in ("velocity", "acceleration", "jerk")])
+            t = w.number("time", nonneg=True)
+            if times and not t > times[-1]:
+                raise w.error("time", f"waypoint times must increase: {t:g} after {times[-1]:g}")
+            times.append(t)
+        if len(times) < 2:
+            raise top.error("waypoints", "need at least 2 waypoints")
+        count_field = "waypoints[0].position"
+    else:
+        T = top.number("duration", positive=True)
+        p0 = top.vector("start")
+        if len(p0) == 0:
+            raise top.error("start", "must not be empty")
+        p1 = top.vector("goal", len(p0))
+        z = np.zeros(len(p0))
+        times, knots = [0.0, T], [[p0, z, z, z], [p1, z, z, z]]
+        count_field = "start"
+    span = times[-1] - times[0]
+    steps = span / dt
+    if abs(steps - round(steps)) > 1e-9 * max(steps, 1.0) or round(steps) < 1:
+        raise top.error("sample_time", f"{dt:g} s does not divide the time span {span:g} s "
+                                       "into a whole number of steps")
+    return Trajectory(name=name, unit=unit, sample_time=dt, times=np.array(times),
+                      knots=np.array(knots), source={"file": source, "count_field": count_field})
+
+
+def load_trajectory(path_or_mapping) -> Trajectory:
+    """A Trajectory from a YAML trajectory spec (path) or an already-parsed mapping."""
+    data, source, _ = read_yaml(path_or_mapping, "trajectory")
+    return trajectory_from_mapping(data, source)
+
+
+def check_pair(robot: Robot, traj: Trajectory):
+    """The trajectory must have one value per robot joint."""
+    if traj.N != robot.N:
+        raise SpecError(traj.source.get("file", "<trajectory>"), traj.source.get("count_field"),
+                        f"has {traj.N} joint values but robot '{robot.name}' has {robot.N} joints")
+
+
+def load_any(path):
+    """A robot or a trajectory, told apart by their fields (for `ejnea validate`)."""
+    data, source, base = read_yaml(path, "spec")
+    if "joints" in data:
+        return robot_from_mapping(data, source, base)
+    if any(k in data for k in ("waypoints", "start", "goal", "duration")):
+        return trajectory_from_mapping(data, source)
+    raise SpecError(source, None, "neither a robot spec (needs 'joints') nor a trajectory spec "
+                                  "(needs 'start'/'goal' or 'waypoints')")
