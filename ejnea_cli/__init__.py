@@ -14,8 +14,8 @@ _LAZY = {
     "Robot": "model", "from_dh": "model", "Trajectory": "trajectory",
     "ejnea": "engine", "ejnea2": "engine", "ejnea3": "engine", "elastic_torques": "engine",
     "rigid_torque": "engine", "tau_e_derivatives": "engine", "motor_layer": "engine",
-    "feedforward": "feedforward", "feedforward_chunks": "feedforward",
-    "FeedforwardResult": "feedforward", "QUANTITIES": "feedforward",
+    "feedforward": "nominal", "feedforward_chunks": "nominal",
+    "FeedforwardResult": "nominal", "QUANTITIES": "nominal",
 }
 __all__ = sorted(_LAZY)
 

@@ -49,7 +49,7 @@ def main():
 def feedforward(robot, trajectory, output, fmt):
     """Nominal motor torque tau_d, motor positions, deflections and the rigid-vs-elastic
     torque difference of ROBOT along TRAJECTORY (both YAML specs)."""
-    from .feedforward import Summary, feedforward_chunks
+    from .nominal import Summary, feedforward_chunks
     from .outputs import output_format, write_result
     from .specs import check_pair, load_robot, load_trajectory
 

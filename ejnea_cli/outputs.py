@@ -14,7 +14,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from . import __version__
-from .feedforward import NAMES, QUANTITIES
+from .nominal import NAMES, QUANTITIES
 
 FORMATS = ("csv", "mcap")
 TOPIC = "/ejnea/feedforward"
@@ -146,3 +146,59 @@ def write_result(path, fmt, chunks, robot, traj, attachments=()):
             write_csv(f, chunks, robot.N)
         else:
             write_mcap(f, chunks, robot, traj, attachments)
+
+
+# ---- reading back ----------------------------------------------------------------------
+
+def read_result(path):
+    """(t, {quantity: (T, N)}, metadata) from an ejnea CSV or MCAP file."""
+    path = Path(path)
+    fmt = output_format(path)
+    if not path.is_file():
+        raise OutputError(f"{path}: no such file")
+    try:
+        return _read_csv(path) if fmt == "csv" else _read_mcap(path)
+    except OutputError:
+        raise
+    except Exception as e:  # a damaged or foreign file: say so in one line
+        raise OutputError(f"{path}: not an ejnea result file ({type(e).__name__}: {e})") from None
+
+
+def _read_csv(path):
+    import numpy as np
+
+    with open(path, encoding="utf-8") as f:
+        header = f.readline().strip().split(",")
+    if not header or header[0] != "t" or len(header) < 2:
+        raise OutputError(f"{path}: not an ejnea result file (the header must start with 't')")
+    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    groups = {}
+    for i, name in enumerate(header[1:], start=1):
+        q, _, j = name.rpartition("_")
+        if not q or not j.isdigit():
+            raise OutputError(f"{path}: not an ejnea result file (column '{name}')")
+        groups.setdefault(q, []).append(i)
+    series = {q: data[:, idx] for q, idx in groups.items()}
+    return data[:, 0], series, {"robot": "", "trajectory": "", "file": str(path)}
+
+
+def _read_mcap(path):
+    import numpy as np
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        meta = {}
+        for m in reader.iter_metadata():
+            if m.name == "ejnea":
+                meta = dict(m.metadata)
+        rows = [json.loads(msg.data) for _, _, msg in reader.iter_messages(topics=[TOPIC])]
+    if not rows:
+        raise OutputError(f"{path}: not an ejnea result file (no messages on {TOPIC})")
+    t = np.array([r["t"] for r in rows])
+    series = {k: np.array([r[k] for r in rows], float) for k in rows[0] if k != "t"}
+    for k in ("joint_names", "joint_types", "units"):
+        if k in meta:
+            meta[k] = json.loads(meta[k])
+    meta["file"] = str(path)
+    return t, series, meta

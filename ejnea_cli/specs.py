@@ -33,6 +33,9 @@ def read_yaml(path_or_mapping, kind):
     """(mapping, source name, directory) from a file path or an already-parsed mapping."""
     if isinstance(path_or_mapping, dict):
         return path_or_mapping, f"<{kind}>", Path.cwd()
+    if not isinstance(path_or_mapping, (str, os.PathLike)):
+        raise SpecError(f"<{kind}>", None, f"expected a mapping or a file path, "
+                                            f"got {_kind(path_or_mapping)}")
     path = Path(path_or_mapping)
     try:
         text = path.read_text(encoding="utf-8")
@@ -44,12 +47,14 @@ def read_yaml(path_or_mapping, kind):
         raise SpecError(path, None, f"cannot read: {e.strerror or e}") from None
     except UnicodeDecodeError:
         raise SpecError(path, None, "not a text (UTF-8) file") from None
+    except ValueError as e:  # e.g. an embedded NUL in the path
+        raise SpecError(repr(str(path)), None, f"cannot read: {e}") from None
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        problem = getattr(e, "problem", None) or "invalid syntax"
+        problem = getattr(e, "problem", None) or getattr(e, "reason", None) or "invalid syntax"
         raise SpecError(path, None, f"not valid YAML{where}: {problem}") from None
     if data is None:
         raise SpecError(path, None, "empty file")
@@ -86,7 +91,8 @@ class Node:
             if k not in allowed:
                 close = difflib.get_close_matches(str(k), allowed, n=1)
                 hint = f" (did you mean '{close[0]}'?)" if close else f" (valid: {', '.join(allowed)})"
-                raise self.error(str(k), f"unknown field{hint}")
+                shown = str(k) if isinstance(k, str) and str(k).isprintable() else repr(k)
+                raise self.error(shown, f"unknown field{hint}")
         for k in required:
             if k not in self.data:
                 raise self.error(k, "missing required field")
@@ -118,6 +124,8 @@ class Node:
         v = self.data[key]
         if not isinstance(v, str) or not v.strip():
             raise self.error(key, f"expected a non-empty string, got {_kind(v)}")
+        if not v.isprintable():
+            raise self.error(key, f"must be one line of printable text, got {v!r}")
         return v
 
     def list(self, key):
@@ -131,8 +139,15 @@ class Node:
 
 # ---- numbers: plain, or a safe expression of pi ----------------------------------------
 
+def _real_pow(x, y):
+    v = x ** y
+    if not isinstance(v, float):  # a negative base with a fractional exponent is complex
+        raise ValueError
+    return v
+
+
 _OPS = {ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: operator.mul,
-        ast.Div: operator.truediv, ast.Pow: operator.pow}
+        ast.Div: operator.truediv, ast.Pow: _real_pow}
 
 
 def _eval(node):
@@ -155,13 +170,20 @@ def parse_number(raw, node, key):
     if isinstance(raw, bool) or raw is None or isinstance(raw, (list, dict)):
         raise node.error(key, f"expected a number, got {_kind(raw)}")
     if isinstance(raw, (int, float)):
-        v = float(raw)
+        try:
+            v = float(raw)
+        except OverflowError:
+            raise node.error(key, f"must be finite, got an integer of {len(str(abs(raw)))} digits") from None
     elif isinstance(raw, str):
+        if raw.strip().lower().lstrip("+-").lstrip(".") in ("nan", "inf", "infinity"):
+            raise node.error(key, f"must be finite, got {raw.strip()!r}")
         try:
             if len(raw) > 100:
                 raise ValueError
             v = _eval(ast.parse(raw.strip(), mode="eval"))
-        except (ValueError, SyntaxError, TypeError, ZeroDivisionError, OverflowError):
+        except OverflowError:
+            raise node.error(key, f"must be finite, {raw!r} overflows") from None
+        except (ValueError, SyntaxError, TypeError, ZeroDivisionError):
             raise node.error(key, f"not a number or an expression of pi: {raw!r}") from None
     else:
         raise node.error(key, f"expected a number, got {_kind(raw)}")
@@ -217,9 +239,9 @@ def robot_from_mapping(data, source, base_dir=None) -> Robot:
         j.check_keys(JOINT_FIELDS, required=("type", "dh", "link", "drive"))
         jname = j.string("name") if "name" in j.data else f"j{i + 1}"
         if jname in cols["names"]:
-            raise j.error("name", f"duplicate joint name '{jname}'")
+            raise j.error("name", f"duplicate joint name {jname!r}")
         jtype = j.data["type"]
-        if jtype not in JOINT_TYPES:
+        if not isinstance(jtype, str) or jtype not in JOINT_TYPES:
             raise j.error("type", f"unknown joint type {jtype!r} (valid: revolute, prismatic)")
         dh = j.child("dh")
         dh.check_keys(DH_FIELDS, required=DH_FIELDS)

@@ -1,0 +1,57 @@
+"""Shared fixtures: the bundled specs and random robots for algorithm-vs-algorithm tests."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ejnea_cli.model import PRISMATIC, REVOLUTE, from_dh
+
+ROOT = Path(__file__).resolve().parents[1]
+LWR = ROOT / "robots" / "kuka_lwr.yaml"
+PLANAR = ROOT / "robots" / "planar_2r.yaml"
+LWR_TRAJ = ROOT / "trajectories" / "lwr_rest_to_rest.yaml"
+PLANAR_TRAJ = ROOT / "trajectories" / "planar_2r_waypoints.yaml"
+
+
+def random_inertia(rng, scale=0.05):
+    """A random central inertia: principal moments in [1, 2] x scale (so the triangle
+    inequality holds) in a random orientation."""
+    Q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    return Q @ np.diag(scale * rng.uniform(1.0, 2.0, 3)) @ Q.T
+
+
+def random_robot(rng, N, prismatic=(), gravity=None):
+    """A random standard-DH chain; joints whose index is in `prismatic` slide."""
+    types = [PRISMATIC if i in prismatic else REVOLUTE for i in range(N)]
+    return from_dh(
+        f"random-{N}", [f"j{i + 1}" for i in range(N)], types,
+        alpha=rng.uniform(-np.pi, np.pi, N), a=rng.uniform(-0.5, 0.5, N),
+        d=rng.uniform(-0.5, 0.5, N), theta=rng.uniform(-np.pi, np.pi, N),
+        mass=rng.uniform(0.5, 3.0, N), com_dh=rng.uniform(-0.2, 0.2, (N, 3)),
+        inertia_dh=[random_inertia(rng) for _ in range(N)],
+        B=rng.uniform(0.1, 2.0, N), K=rng.uniform(200.0, 2000.0, N),
+        gravity=rng.normal(size=3) * 5 if gravity is None else gravity)
+
+
+def random_motion(rng, N, T):
+    """Random joint values q, q', ..., q'''' as a (5, T, N) array."""
+    return rng.uniform(-1.5, 1.5, (5, T, N))
+
+
+def smooth_path(rng, N):
+    """q(t) = c + sum_j A_j sin(w_j t + p_j): returns f(t, order) -> (T, N), exact derivatives."""
+    A = rng.uniform(0.2, 1.0, (3, N))
+    w = rng.uniform(0.5, 2.5, (3, N))
+    p = rng.uniform(0, 2 * np.pi, (3, N))
+    c = rng.uniform(-1, 1, N)
+
+    def f(t, k):
+        t = np.asarray(t, float)[:, None, None]
+        val = (A * w ** k * np.sin(w * t + p + k * np.pi / 2)).sum(axis=1)
+        return val + (c if k == 0 else 0.0)
+    return f
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(20151001)
