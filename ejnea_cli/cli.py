@@ -45,8 +45,11 @@ def main():
               help="Result file; the format comes from the extension unless --format is given.")
 @click.option("--format", "fmt", type=click.Choice(["csv", "mcap"], case_sensitive=False),
               help="Output format (default: from the extension).")
+@click.option("--plot", "plot_to", metavar="DIR|FILE.pdf",
+              help="Also draw the seed's Figs. 1-5 of the result: PNG files in DIR, or the "
+                   "pages of one FILE.pdf.")
 @reports_errors
-def feedforward(robot, trajectory, output, fmt):
+def feedforward(robot, trajectory, output, fmt, plot_to):
     """Nominal motor torque tau_d, motor positions, deflections and the rigid-vs-elastic
     torque difference of ROBOT along TRAJECTORY (both YAML specs)."""
     from .nominal import Summary, feedforward_chunks
@@ -57,9 +60,53 @@ def feedforward(robot, trajectory, output, fmt):
     rob, traj = load_robot(robot), load_trajectory(trajectory)
     check_pair(rob, traj)
     summary = Summary(rob)
-    write_result(output, fmt, summary.watch(feedforward_chunks(rob, traj)), rob, traj,
+    chunks = summary.watch(feedforward_chunks(rob, traj))
+    if plot_to:
+        from . import plot as plotting
+        plotting.target(plot_to)                  # a bad plot target fails before computing
+        collected = plotting.Collector(traj.num_samples)   # decimated to <= ~20000 points
+        chunks = collected.watch(chunks)
+    write_result(output, fmt, chunks, rob, traj,
                  attachments=(robot, trajectory))
     click.echo(f"wrote {output}: {summary.line()}")
+    if plot_to:
+        t, series = collected.result()
+        written = plotting.save(plotting.figures(t, series, plotting.meta_for(rob, traj)), plot_to)
+        click.echo(_wrote_figures(written, plot_to))
+
+
+@main.command()
+@click.argument("result")
+@click.option("-o", "--output", required=True, metavar="DIR|FILE.pdf",
+              help="A directory (created if missing) for one file per figure, or FILE.pdf "
+                   "for all figures as pages of one PDF (FILE.png/.svg with one --figure).")
+@click.option("--format", "fmt", type=click.Choice(["png", "pdf", "svg"], case_sensitive=False),
+              help="Figure file format in DIR (default png).")
+@click.option("--figure", "which", type=click.IntRange(1, 5), multiple=True, metavar="K",
+              help="Draw only figure K (1-5); repeat for several.")
+@click.option("--robot", metavar="ROBOT.yaml",
+              help="Robot spec giving joint names and types (CSV results have none: "
+                   "'joint i', revolute).")
+@reports_errors
+def plot(result, output, fmt, which, robot):
+    """Draw the seed's Figs. 1-5 of a RESULT.csv|RESULT.mcap of `ejnea feedforward`:
+    1 positions q_d, 2 velocities q_d', 3 deflections phi_d, 4 motor torques tau_d,
+    5 tau_d - tau_r,d (deg, deg/s, N m; prismatic joints m, m/s, N on a right axis)."""
+    from . import plot as plotting
+    from .specs import load_robot
+
+    which = tuple(sorted(set(which))) or plotting.ALL
+    plotting.target(output, fmt, len(which))      # check before reading anything
+    rob = load_robot(robot) if robot else None
+    t, series, meta = plotting.load(result, rob)
+    written = plotting.save(plotting.figures(t, series, meta, which), output, fmt)
+    click.echo(_wrote_figures(written, output))
+
+
+def _wrote_figures(paths, output) -> str:
+    if len(paths) == 1:
+        return f"wrote {paths[0]}"
+    return f"wrote {len(paths)} figures to {output}: " + ", ".join(p.name for p in paths)
 
 
 @main.command()
@@ -93,6 +140,77 @@ def describe(spec, path) -> str:
     return (f"{path}: ok: trajectory '{spec.name}', {spec.N} joints, {segs} segment"
             f"{'s' if segs > 1 else ''}, t = {t0:g}..{t1:g} s, {spec.num_samples} samples "
             f"every {spec.sample_time:g} s, unit {spec.unit}")
+
+
+@main.command()
+@click.argument("manifest", required=False)
+@click.option("--robot", "robot", metavar="ROBOT.yaml",
+              help="Shorthand: run this robot along every TRAJ given as arguments.")
+@click.argument("trajectories", nargs=-1)
+@click.option("-o", "--output-dir", metavar="DIR", help="Output directory (shorthand form).")
+@click.option("--format", "fmt", type=click.Choice(["csv", "mcap"], case_sensitive=False),
+              help="Output format (shorthand form; default csv).")
+@click.option("-j", "--jobs", "workers", type=click.IntRange(min=1), metavar="N",
+              help="Parallel workers (default: the machine's cores).")
+@click.option("--scheduler", metavar="ADDRESS",
+              help="Run the jobs on a Dask distributed cluster (needs the 'dask' extra).")
+@click.option("--skip-existing", is_flag=True, help="Skip jobs whose output file exists.")
+@click.option("--plot", "plot", is_flag=True, help="Also draw each job's figures into DIR/<job>/.")
+@reports_errors
+def batch(manifest, robot, trajectories, output_dir, fmt, workers, scheduler, skip_existing, plot):
+    """Run many feedforward jobs: MANIFEST.yaml, or --robot R.yaml TRAJ.yaml... -o DIR.
+
+    Writes DIR/<robot stem>__<trajectory stem>.<format> per job and DIR/summary.csv;
+    exits non-zero if any job failed."""
+    from .batch import load_manifest, plan, run_batch, summary_table, write_summary
+    from .outputs import OutputError
+
+    if robot:
+        trajs = ((manifest,) if manifest else ()) + trajectories
+        if not trajs or not output_dir:
+            raise click.UsageError("the shorthand form needs --robot R.yaml TRAJ.yaml... -o DIR")
+        job_set = plan([(robot, t) for t in trajs], output_dir, (fmt or "csv").lower(), plot)
+    else:
+        if not manifest or trajectories or output_dir:
+            raise click.UsageError("give MANIFEST.yaml, or --robot R.yaml TRAJ.yaml... -o DIR")
+        job_set = load_manifest(manifest)
+        if plot:
+            job_set = plan([(j.robot, j.trajectory) for j in job_set.jobs], job_set.output_dir,
+                           job_set.fmt, True)
+    out = job_set.output_dir
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"{out}: output_dir is not a directory")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise OutputError(f"{out}: cannot create the output directory: {e.strerror or e}") from None
+
+    bar = None
+    if sys.stderr.isatty():
+        bar = click.progressbar(length=len(job_set.jobs), label="jobs", file=sys.stderr)
+        bar.__enter__()
+
+    def progress(r, done, total):
+        if bar is not None:
+            bar.update(1)
+        else:
+            click.echo(f"[{done}/{total}] {r.status} {r.job}" + (f": {r.error}" if r.error else ""),
+                       err=True)
+
+    try:
+        results = run_batch(job_set, workers, scheduler, skip_existing, progress)
+    finally:
+        if bar is not None:
+            bar.__exit__(None, None, None)
+    write_summary(out / "summary.csv", results)
+    click.echo(summary_table(results))
+    failed = [r for r in results if r.status == "failed"]
+    click.echo(f"{len(results) - len(failed)} of {len(results)} jobs succeeded; "
+               f"summary in {out / 'summary.csv'}")
+    if failed:
+        for r in failed:
+            click.echo(f"error: job {r.job} failed: {r.error}", err=True)
+        sys.exit(1)
 
 
 if __name__ == "__main__":  # pragma: no cover

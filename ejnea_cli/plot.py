@@ -1,0 +1,353 @@
+"""Figures of a feedforward result like Figs. 1-5 of the seed paper (Buondonno & De Luca,
+IROS 2015, Sec. V).
+
+    t, series, meta = load("lwr.mcap")              # or: robot/trajectory meta_for(robot, traj)
+    figs = figures(t, series, meta)                 # list of matplotlib Figures
+    save(figs, "plots/")                            # plots/fig1_positions.png, ...
+    save(figs, "lwr.pdf")                           # one PDF, one page per figure
+
+| figure | file stem | quantity | revolute | prismatic |
+|---|---|---|---|---|
+| 1 | fig1_positions | q_d (`q`) | deg | m |
+| 2 | fig2_velocities | q_d' (`dq`) | deg/s | m/s |
+| 3 | fig3_deflections | phi_d = theta_m,d - q_d (`phi`) | deg | m |
+| 4 | fig4_motor_torques | tau_d (`tau`) | N m | N |
+| 5 | fig5_torque_difference | tau_d - tau_r,d (`tau_diff`) | N m | N |
+
+Revolute joints are drawn on the left y axis; prismatic joints (other units) on a second
+y axis at the right (`twinx`), or on the only axis when every joint is prismatic.  The
+line coding is the seed's, see `line_style`.
+
+The figures are `matplotlib.figure.Figure` objects made without pyplot, so nothing here
+needs a display or touches pyplot's global state; files are rendered by the Agg (PNG),
+PDF and SVG backends.  matplotlib is imported by this module only, never by
+`ejnea_cli.cli` at start-up, so `ejnea --help` stays fast.
+"""
+from __future__ import annotations
+
+import io
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from .outputs import OutputError, atomic_file, read_result
+
+# ---- line coding ---------------------------------------------------------------------
+
+#: Colours in order: two joints per colour, the first solid, the second dashed.  Blue, red,
+#: green and yellow are the seed's (joints 1-7); the yellow is '#e6b800', a dark golden
+#: yellow, because pure yellow is nearly invisible on white.  Joints 8 and later continue
+#: the same way: 8 dashed yellow, 9/10 solid/dashed purple, 11/12 orange, 13/14 brown,
+#: 15/16 cyan.
+COLOURS = ("#0000ff", "#e00000", "#008000", "#e6b800",
+           "#8000a0", "#ff7f00", "#8b4513", "#00a0b0")
+#: Line styles of one round through COLOURS (16 joints): solid, dashed.  Joints 17-32 go
+#: through the colours again as dash-dot, dotted; after 32 joints the styles repeat.
+ROUNDS = (("-", "--"), ("-.", ":"))
+
+
+def line_style(i: int) -> tuple[str, str]:
+    """(colour, linestyle) of joint i (0-based), the seed's coding: joint 1 solid blue,
+    2 dashed blue, 3 solid red, 4 dashed red, 5 solid green, 6 dashed green, 7 solid
+    yellow ('#e6b800', visible on white); then 8 dashed yellow, 9/10 solid/dashed purple,
+    11/12 orange, 13/14 brown, 15/16 cyan; joints 17-32 the same colours dash-dot/dotted;
+    distinct up to 32 joints, repeating after that."""
+    pair, second = divmod(i, 2)
+    rnd, colour = divmod(pair, len(COLOURS))
+    return COLOURS[colour], ROUNDS[rnd % len(ROUNDS)][second]
+
+
+# ---- the five figures ----------------------------------------------------------------
+
+@dataclass(frozen=True)
+class FigureSpec:
+    number: int
+    stem: str          # file name without extension
+    quantity: str      # key in the result's series
+    title: str
+    symbol: str        # y-axis label (mathtext), units appended
+    angle: bool        # revolute values are angles: rad -> deg
+    unit: str          # revolute unit as drawn
+    prismatic_unit: str
+
+
+FIGURES = (
+    FigureSpec(1, "fig1_positions", "q", "Desired joint positions", r"$q_d$",
+               True, "deg", "m"),
+    FigureSpec(2, "fig2_velocities", "dq", "Desired joint velocities", r"$\dot q_d$",
+               True, "deg/s", "m/s"),
+    FigureSpec(3, "fig3_deflections", "phi", "Joint deflections",
+               r"$\phi_d = \theta_{m,d} - q_d$", True, "deg", "m"),
+    FigureSpec(4, "fig4_motor_torques", "tau", "Nominal motor torques", r"$\tau_d$",
+               False, "N m", "N"),
+    FigureSpec(5, "fig5_torque_difference", "tau_diff", "Torque difference, elastic minus rigid joints",
+               r"$\tau_d - \tau_{r,d}$", False, "N m", "N"),
+)
+ALL = tuple(f.number for f in FIGURES)
+QUANTITIES = tuple(f.quantity for f in FIGURES)
+FORMATS = ("png", "pdf", "svg")
+MAX_POINTS = 20_000      # per line by default; longer results are decimated (decimate_indices)
+FIGSIZE = (8.0, 4.5)     # inches
+PNG_DPI = 150            # 1200 x 675 pixels
+
+
+def _stride(T: int, max_points: int | None) -> int:
+    max_points = MAX_POINTS if max_points is None else max_points
+    if max_points <= 0 or T <= max_points:
+        return 1
+    return math.ceil((T - 1) / (max(max_points, 2) - 1))
+
+
+def decimate_indices(T: int, max_points: int | None = None) -> np.ndarray:
+    """Sample indices kept of T samples: every s-th one, s = ceil((T - 1) / (max_points -
+    1)), and the last sample always; at most max_points, so decimating twice changes
+    nothing.  All of them if T <= max_points or max_points is 0; None means MAX_POINTS."""
+    s = _stride(T, max_points)
+    idx = np.arange(0, T, s)
+    if s == 1:
+        return idx
+    return idx if idx[-1] == T - 1 else np.append(idx, T - 1)
+
+
+class Collector:
+    """Keeps the plotted quantities of a streamed result, decimated like
+    `decimate_indices(total, max_points)`, while the chunks pass through:
+
+        col = Collector(traj.num_samples)
+        write_result(out, fmt, col.watch(chunks), ...)
+        figs = figures(*col.result(), meta_for(robot, traj))
+    """
+
+    def __init__(self, total: int, max_points: int | None = None):
+        self.total = int(total)
+        self.stride = _stride(self.total, max_points)
+        self.seen = 0
+        self._t, self._parts = [], {q: [] for q in QUANTITIES}
+
+    def watch(self, chunks):
+        for part in chunks:
+            n = len(part.t)
+            keep = np.arange((-self.seen) % self.stride, n, self.stride)
+            if self.seen + n == self.total and (keep.size == 0 or keep[-1] != n - 1):
+                keep = np.append(keep, n - 1)
+            self._t.append(np.asarray(part.t)[keep])
+            for q in QUANTITIES:
+                self._parts[q].append(np.asarray(getattr(part, q))[keep])
+            self.seen += n
+            yield part
+
+    def result(self):
+        """(t, {quantity: (T', N)}) of the samples kept."""
+        if not self._t:
+            raise ValueError("no samples collected")
+        return (np.concatenate(self._t),
+                {q: np.concatenate(v) for q, v in self._parts.items()})
+
+
+def meta_for(robot, traj=None) -> dict:
+    """Figure metadata (robot, trajectory, joint_names, joint_types) of a Robot and an
+    optional Trajectory, the same keys `load` returns."""
+    return {"robot": robot.name, "trajectory": traj.name if traj is not None else "",
+            "joint_names": list(robot.joint_names),
+            "joint_types": ["prismatic" if p else "revolute" for p in robot.prismatic]}
+
+
+def _plain(text) -> str:
+    """Text shown literally by matplotlib (no mathtext)."""
+    return str(text).replace("$", r"\$")
+
+
+def subject(meta: dict) -> str:
+    """'robot, trajectory' for titles (with the file name if the trajectory is unknown)."""
+    parts = [str(meta.get(k) or "") for k in ("robot", "trajectory")]
+    text = ", ".join(p for p in parts if p)
+    f = meta.get("file")
+    if not parts[1] and f and Path(f).stem != parts[0]:
+        text = f"{text} ({Path(f).name})" if text else Path(f).name
+    return text
+
+
+def figures(t, series, meta=None, figures=ALL, max_points=None) -> list:
+    """The seed's Figs. 1-5 (or those numbered in `figures`) of a result: t (T,) in s,
+    series {quantity: (T, N)} in SI units (needs q, dq, phi, tau, tau_diff of those drawn),
+    meta with optional robot, trajectory, joint_names, joint_types ('revolute' |
+    'prismatic', default revolute).  Each Figure's label is its file stem
+    (`fig.get_label()`); the joint lines are in joint order, on `fig.axes[0]` (revolute)
+    and, for prismatic joints, `fig.axes[1]` (right axis).  Lines longer than max_points
+    are decimated (`decimate_indices`; None: MAX_POINTS, 0: never)."""
+    meta = meta or {}
+    t = np.asarray(t, float)
+    wanted = []
+    for k in figures:
+        if k not in ALL:
+            raise ValueError(f"no figure {k!r} (valid: 1-5)")
+        wanted.append(FIGURES[k - 1])
+    first = np.asarray(series[wanted[0].quantity]) if wanted else np.zeros((len(t), 0))
+    N = first.shape[1]
+    names = list(meta.get("joint_names") or [f"joint {i + 1}" for i in range(N)])
+    types = list(meta.get("joint_types") or ["revolute"] * N)
+    if len(names) != N or len(types) != N:
+        raise ValueError(f"{N} joints in the data but {len(names)} joint names and "
+                         f"{len(types)} joint types")
+    prismatic = np.array([ty == "prismatic" for ty in types], bool)
+    idx = decimate_indices(len(t), max_points)
+    title_subject = _plain(subject(meta))
+    return [_figure(spec, t[idx], np.asarray(series[spec.quantity], float)[idx],
+                    names, prismatic, title_subject) for spec in wanted]
+
+
+def _figure(spec, t, data, names, prismatic, title_subject):
+    fig = Figure(figsize=FIGSIZE, layout="constrained")
+    fig.set_label(spec.stem)
+    ax = fig.add_subplot()
+    revolute_any, prismatic_any = (~prismatic).any(), prismatic.any()
+    right = ax.twinx() if revolute_any and prismatic_any else ax
+    handles = []
+    for i in range(data.shape[1]):
+        y = data[:, i]
+        on = right if prismatic[i] else ax
+        if not prismatic[i] and spec.angle:
+            y = np.degrees(y)
+        colour, style = line_style(i)
+        (line,) = on.plot(t, y, color=colour, linestyle=style, linewidth=1.6,
+                          label=_plain(names[i]))
+        handles.append(line)
+    ax.set_xlabel("time [s]")
+    if revolute_any:
+        ax.set_ylabel(f"{spec.symbol} [{spec.unit}]")
+    if prismatic_any:
+        where = "prismatic joints, " if revolute_any else ""
+        right.set_ylabel(f"{where}{spec.symbol} [{spec.prismatic_unit}]")
+    if len(t) > 1:
+        ax.set_xlim(t[0], t[-1])
+    ax.grid(True, color="0.85", linewidth=0.6)
+    title = f"Fig. {spec.number}: {spec.title}"
+    ax.set_title(f"{title} \u2014 {title_subject}" if title_subject else title)
+    fig.legend(handles, [h.get_label() for h in handles], loc="outside right upper",
+               ncols=max(1, math.ceil(len(handles) / 16)), fontsize="small",
+               handlelength=3.0, title="joint" if len(handles) == 1 else "joints")
+    return fig
+
+
+def plot_result(result, robot, traj=None, out="plots", fmt=None, which=ALL,
+                max_points=None) -> list:
+    """Draw and save the figures of a FeedforwardResult (robot and trajectory name the
+    title and joints); `save` rules for `out` and fmt.  Returns the paths written."""
+    series = {q: getattr(result, q) for q in QUANTITIES}
+    return save(figures(result.t, series, meta_for(robot, traj), which, max_points), out, fmt)
+
+
+# ---- reading a result file -----------------------------------------------------------
+
+def load(path, robot=None):
+    """(t, series, meta) of an ejnea result file (CSV or MCAP) for `figures`, checked to
+    hold every plotted quantity; raises OutputError (one line naming the file) otherwise.
+
+    meta has robot, trajectory, joint_names, joint_types and file.  MCAP results carry
+    them in their 'ejnea' metadata record.  A CSV has none: its stem names it, and a stem
+    `<robot>__<trajectory>` (the batch naming) gives both names; joints are 'joint i',
+    revolute.  A `robot` (a Robot, e.g. from load_robot) supplies joint names and types
+    (and the robot name if the file has none); its joint count must match."""
+    path = Path(path)
+    if path.suffix.lower() not in (".csv", ".mcap"):
+        raise OutputError(f"{path}: not an ejnea result file (expected a .csv or .mcap "
+                          "result of 'ejnea feedforward')")
+    t, series, meta = read_result(path)
+    missing = [q for q in QUANTITIES if q not in series]
+    if missing:
+        raise OutputError(f"{path}: not an ejnea result file (no {', '.join(missing)})")
+    t = np.asarray(t, float)
+    if t.ndim != 1 or len(t) == 0:
+        raise OutputError(f"{path}: not an ejnea result file (no samples)")
+    shapes = {np.shape(series[q]) for q in QUANTITIES}
+    if len(shapes) != 1 or len(next(iter(shapes))) != 2 or next(iter(shapes))[0] != len(t):
+        raise OutputError(f"{path}: not an ejnea result file (quantities of different sizes)")
+    N = next(iter(shapes))[1]
+    meta = dict(meta)
+    if not meta.get("robot") and not meta.get("trajectory"):
+        r, sep, tr = path.stem.partition("__")
+        meta["robot"], meta["trajectory"] = (r, tr) if sep else (path.stem, "")
+    for k in ("joint_names", "joint_types"):
+        v = meta.get(k)
+        if v is not None and (not isinstance(v, list) or len(v) != N):
+            raise OutputError(f"{path}: metadata '{k}' does not list {N} joints")
+    if robot is not None:
+        if robot.N != N:
+            raise OutputError(f"{path}: has {N} joint{'s' if N != 1 else ''} but robot "
+                              f"'{robot.name}' has {robot.N}")
+        if path.suffix.lower() == ".csv" or not meta.get("robot"):
+            meta["robot"] = robot.name
+            if "__" not in path.stem:
+                meta["trajectory"] = ""
+        meta.update({k: v for k, v in meta_for(robot).items()
+                     if k in ("joint_names", "joint_types")})
+    meta["file"] = str(path)
+    return t, {q: np.asarray(series[q], float) for q in QUANTITIES}, meta
+
+
+# ---- writing -------------------------------------------------------------------------
+
+def target(out, fmt=None, count=len(ALL)):
+    """(kind, path, fmt) where the figures go: kind 'file' for OUT.pdf (one page per
+    figure) or OUT.png / OUT.svg (exactly one figure), else 'dir' (one file per figure,
+    fmt default png).  Raises OutputError for a contradiction."""
+    path = Path(out)
+    if fmt is not None:
+        fmt = fmt.lower()
+        if fmt not in FORMATS:
+            raise OutputError(f"{out}: unknown figure format {fmt!r} (valid: png, pdf, svg)")
+    ext = path.suffix.lower().lstrip(".")
+    if ext in FORMATS and not path.is_dir():
+        if fmt and fmt != ext:
+            raise OutputError(f"{out}: the extension says {ext} but the format is {fmt}")
+        if ext != "pdf" and count != 1:
+            raise OutputError(f"{out}: a .{ext} file holds one figure; give a directory or "
+                              f"a .pdf file, or choose one figure with --figure K")
+        return "file", path, ext
+    if path.exists() and not path.is_dir():
+        raise OutputError(f"{out}: exists and is not a directory")
+    return "dir", path, fmt or "png"
+
+
+def _render(fig, fmt) -> bytes:
+    buf = io.BytesIO()
+    kw = {"dpi": PNG_DPI} if fmt == "png" else {}
+    meta = {"Software": "ejnea"} if fmt == "png" else {"Creator": "ejnea"}
+    if fmt in ("pdf", "svg"):
+        meta["Date" if fmt == "svg" else "CreationDate"] = None   # reproducible files
+    fig.savefig(buf, format=fmt, metadata=meta, **kw)
+    return buf.getvalue()
+
+
+def save(figs, out, fmt=None) -> list:
+    """Write figures (from `figures`) to `out`: a directory (created if missing) gets one
+    `<stem>.<fmt>` per figure (fmt png | pdf | svg, default png); OUT.pdf gets them all as
+    pages of one PDF; OUT.png / OUT.svg one figure.  Every file is rendered in memory
+    first and then written under a temporary name and renamed into place, so a failure
+    leaves no partial file.  Returns the paths written."""
+    figs = list(figs)
+    kind, path, fmt = target(out, fmt, len(figs))
+    if kind == "file" and fmt == "pdf":
+        from matplotlib.backends.backend_pdf import PdfPages
+
+        with atomic_file(path) as f:
+            with PdfPages(f, metadata={"Creator": "ejnea", "CreationDate": None}) as pdf:
+                for fig in figs:
+                    pdf.savefig(fig)
+        return [path]
+    rendered = [_render(fig, fmt) for fig in figs]
+    if kind == "file":
+        dests = [path]
+    else:
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise OutputError(f"{path}: cannot create the directory: {e.strerror or e}") from None
+        dests = [path / f"{fig.get_label()}.{fmt}" for fig in figs]
+    for dest, data in zip(dests, rendered):
+        with atomic_file(dest) as f:
+            f.write(data)
+    return dests
