@@ -11,14 +11,36 @@ import os
 import tempfile
 import time
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 
 from . import __version__
-from .nominal import NAMES, QUANTITIES
+from .nominal import QUANTITIES
 
 FORMATS = ("csv", "mcap")
-TOPIC = "/ejnea/feedforward"
-SCHEMA_NAME = "ejnea.Feedforward"
+
+
+@dataclass(frozen=True)
+class Layout:
+    """What a result file holds: its MCAP topic and schema, and its quantities
+    (name, description, revolute unit, prismatic unit), each N columns."""
+    kind: str
+    topic: str
+    schema_name: str
+    quantities: tuple
+
+    @property
+    def names(self):
+        return tuple(q[0] for q in self.quantities)
+
+
+FEEDFORWARD = Layout("feedforward", "/ejnea/feedforward", "ejnea.Feedforward", QUANTITIES)
+TOPIC = FEEDFORWARD.topic
+
+
+def tracking_layout():
+    from .control import TRACK_QUANTITIES
+    return Layout("track", "/ejnea/track", "ejnea.Track", TRACK_QUANTITIES)
 
 
 class OutputError(ValueError):
@@ -54,11 +76,13 @@ def atomic_file(path):
             yield f
         os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as e:
         try:
             os.unlink(tmp)
         except OSError:
             pass
+        if isinstance(e, OSError) and e.filename in (None, tmp, str(path)):
+            raise OutputError(f"{path}: cannot write: {e.strerror or e}") from None
         raise
 
 
@@ -68,61 +92,65 @@ def _umask():
     return mask
 
 
-def columns(N: int, names=NAMES):
+def columns(N: int, names):
     return ["t"] + [f"{q}_{i}" for q in names for i in range(1, N + 1)]
 
 
-def units(robot):
+def units(robot, layout=FEEDFORWARD):
     """Unit of every quantity per joint, e.g. {'q': ['rad', ..., 'm'], ...}."""
     pr = robot.prismatic
-    return {q: [pu if p else ru for p in pr] for q, _, ru, pu in QUANTITIES}
+    return {q: [pu if p else ru for p in pr] for q, _, ru, pu in layout.quantities}
 
 
 # ---- CSV -------------------------------------------------------------------------------
 
-def write_csv(f, chunks, N: int):
+def write_csv(f, chunks, N: int, names=FEEDFORWARD.names):
     """One header row, t first; '%r' gives the shortest text that round-trips a double."""
-    f.write((",".join(columns(N)) + "\n").encode())
-    row = ",".join(["%r"] * (1 + len(NAMES) * N)) + "\n"
+    f.write((",".join(columns(N, names)) + "\n").encode())
+    row = ",".join(["%r"] * (1 + len(names) * N)) + "\n"
     for part in chunks:
         f.write("".join(row % tuple(r) for r in part.table().tolist()).encode())
 
 
 # ---- MCAP ------------------------------------------------------------------------------
 
-def message_schema(robot) -> dict:
+def message_schema(robot, layout=FEEDFORWARD) -> dict:
     N = robot.N
-    u = units(robot)
+    u = units(robot, layout)
     props = {"t": {"type": "number", "description": "time, s"}}
-    for q, desc, _, _ in QUANTITIES:
+    for q, desc, _, _ in layout.quantities:
         props[q] = {"type": "array", "items": {"type": "number"}, "minItems": N, "maxItems": N,
                     "description": f"{desc}; per joint, units {', '.join(u[q])}"}
-    return {"title": SCHEMA_NAME, "type": "object", "properties": props,
+    return {"title": layout.schema_name, "type": "object", "properties": props,
             "required": list(props)}
 
 
-def metadata(robot, traj) -> dict:
-    return {"version": __version__, "robot": robot.name, "trajectory": traj.name,
+def metadata(robot, traj, layout=FEEDFORWARD, extra=None) -> dict:
+    meta = {"version": __version__, "kind": layout.kind, "robot": robot.name,
+            "trajectory": traj.name,
             "robot_file": str(robot.source.get("file", "")),
             "trajectory_file": str(traj.source.get("file", "")),
             "joint_names": json.dumps(list(robot.joint_names)),
             "joint_types": json.dumps(["prismatic" if p else "revolute" for p in robot.prismatic]),
-            "units": json.dumps(units(robot)),
+            "units": json.dumps(units(robot, layout)),
             "samples": str(traj.num_samples), "sample_time": repr(traj.sample_time)}
+    meta.update({k: str(v) for k, v in (extra or {}).items()})
+    return meta
 
 
-def write_mcap(f, chunks, robot, traj, attachments=()):
-    """Topic /ejnea/feedforward, JSON messages with a jsonschema schema, one per sample,
+def write_mcap(f, chunks, robot, traj, attachments=(), layout=FEEDFORWARD, extra=None):
+    """One JSON message per sample on the layout's topic, with a jsonschema schema,
     log_time = publish_time = t in ns; metadata 'ejnea'; the input files attached."""
     from mcap.writer import CompressionType, Writer
 
     N = robot.N
     w = Writer(f, compression=CompressionType.ZSTD)
     w.start(profile="", library=f"ejnea {__version__}")
-    schema = w.register_schema(SCHEMA_NAME, "jsonschema", json.dumps(message_schema(robot)).encode())
-    channel = w.register_channel(TOPIC, "json", schema)
+    schema = w.register_schema(layout.schema_name, "jsonschema",
+                               json.dumps(message_schema(robot, layout)).encode())
+    channel = w.register_channel(layout.topic, "json", schema)
     arr = "[" + ",".join(["%r"] * N) + "]"
-    template = "{" + ",".join(['"t":%r'] + [f'"{q}":{arr}' for q in NAMES]) + "}"
+    template = "{" + ",".join(['"t":%r'] + [f'"{q}":{arr}' for q in layout.names]) + "}"
     seq = 0
     for part in chunks:
         for r in part.table().tolist():
@@ -130,22 +158,23 @@ def write_mcap(f, chunks, robot, traj, attachments=()):
             w.add_message(channel, log_time=ns, data=(template % tuple(r)).encode(),
                           publish_time=ns, sequence=seq)
             seq += 1
-    w.add_metadata("ejnea", metadata(robot, traj))
+    w.add_metadata("ejnea", metadata(robot, traj, layout, extra))
     now = time.time_ns()
     for path in attachments:
-        p = Path(path)
-        w.add_attachment(create_time=now, log_time=now, name=p.name,
-                         media_type="application/yaml", data=p.read_bytes())
+        if isinstance(path, (str, os.PathLike)):
+            p = Path(path)
+            w.add_attachment(create_time=now, log_time=now, name=p.name,
+                             media_type="application/yaml", data=p.read_bytes())
     w.finish()
 
 
-def write_result(path, fmt, chunks, robot, traj, attachments=()):
-    """Write a feedforward result atomically as CSV or MCAP."""
+def write_result(path, fmt, chunks, robot, traj, attachments=(), layout=FEEDFORWARD, extra=None):
+    """Write a result (feedforward or tracking) atomically as CSV or MCAP."""
     with atomic_file(path) as f:
         if fmt == "csv":
-            write_csv(f, chunks, robot.N)
+            write_csv(f, chunks, robot.N, layout.names)
         else:
-            write_mcap(f, chunks, robot, traj, attachments)
+            write_mcap(f, chunks, robot, traj, attachments, layout, extra)
 
 
 # ---- reading back ----------------------------------------------------------------------
@@ -179,7 +208,8 @@ def _read_csv(path):
             raise OutputError(f"{path}: not an ejnea result file (column '{name}')")
         groups.setdefault(q, []).append(i)
     series = {q: data[:, idx] for q, idx in groups.items()}
-    return data[:, 0], series, {"robot": "", "trajectory": "", "file": str(path)}
+    kind = "track" if "q_d" in series else "feedforward"
+    return data[:, 0], series, {"kind": kind, "robot": "", "trajectory": "", "file": str(path)}
 
 
 def _read_mcap(path):
@@ -192,9 +222,10 @@ def _read_mcap(path):
         for m in reader.iter_metadata():
             if m.name == "ejnea":
                 meta = dict(m.metadata)
-        rows = [json.loads(msg.data) for _, _, msg in reader.iter_messages(topics=[TOPIC])]
+        topics = [FEEDFORWARD.topic, "/ejnea/track"]
+        rows = [json.loads(msg.data) for _, _, msg in reader.iter_messages(topics=topics)]
     if not rows:
-        raise OutputError(f"{path}: not an ejnea result file (no messages on {TOPIC})")
+        raise OutputError(f"{path}: not an ejnea result file (no messages on {' or '.join(topics)})")
     t = np.array([r["t"] for r in rows])
     series = {k: np.array([r[k] for r in rows], float) for k in rows[0] if k != "t"}
     for k in ("joint_names", "joint_types", "units"):

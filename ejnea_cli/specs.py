@@ -29,6 +29,23 @@ class SpecError(ValueError):
 
 # ---- reading ---------------------------------------------------------------------------
 
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """The safe loader, refusing a key given twice in one mapping (YAML says keys are
+    unique; PyYAML would silently keep the last)."""
+
+    def construct_mapping(self, node, deep=False):
+        seen = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            if not isinstance(key, (str, int, float, bool)):
+                continue
+            if key in seen:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"duplicate key {key!r}", key_node.start_mark)
+            seen.add(key)
+        return super().construct_mapping(node, deep=deep)
+
+
 def read_yaml(path_or_mapping, kind):
     """(mapping, source name, directory) from a file path or an already-parsed mapping."""
     if isinstance(path_or_mapping, dict):
@@ -50,7 +67,7 @@ def read_yaml(path_or_mapping, kind):
     except ValueError as e:  # e.g. an embedded NUL in the path
         raise SpecError(repr(str(path)), None, f"cannot read: {e}") from None
     try:
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=_UniqueKeyLoader)
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
@@ -276,6 +293,7 @@ REST_FIELDS = ("name", "unit", "duration", "sample_time", "start", "goal")
 WAYPOINT_TRAJ_FIELDS = ("name", "unit", "sample_time", "waypoints")
 WAYPOINT_FIELDS = ("time", "position", "velocity", "acceleration", "jerk")
 UNITS = ("rad", "deg")
+MAX_SAMPLES = 1e9
 
 
 def trajectory_from_mapping(data, source) -> Trajectory:
@@ -322,6 +340,9 @@ def trajectory_from_mapping(data, source) -> Trajectory:
         count_field = "start"
     span = times[-1] - times[0]
     steps = span / dt
+    if steps > MAX_SAMPLES:
+        raise top.error("sample_time", f"{dt:g} s over {span:g} s gives {steps:.3g} samples "
+                                       f"(at most {MAX_SAMPLES:.0e})")
     if abs(steps - round(steps)) > 1e-9 * max(steps, 1.0) or round(steps) < 1:
         raise top.error("sample_time", f"{dt:g} s does not divide the time span {span:g} s "
                                        "into a whole number of steps")

@@ -557,8 +557,6 @@ def test_failed_run_keeps_existing_output(tmp_path, monkeypatch, kind, how, name
     assert not [p for p in tmp_path.rglob(".*")]
 
 
-@pytest.mark.xfail(strict=True, reason="cli.reports_errors prints a bare OSError raised while "
-                                       "writing without the output file's name")
 def test_write_failure_names_the_output_file(tmp_path, monkeypatch):
     import ejnea_cli.outputs as outputs
     robot, traj = write_pair(tmp_path, "planar")
