@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import functools
+import json
 import os
 import sys
 
@@ -113,9 +114,11 @@ def feedforward(robot, trajectory, output, fmt, plot_to):
                    "'joint i', revolute).")
 @reports_errors
 def plot(result, output, fmt, which, robot):
-    """Draw the seed's Figs. 1-5 of a RESULT.csv|RESULT.mcap of `ejnea feedforward`:
-    1 positions q_d, 2 velocities q_d', 3 deflections phi_d, 4 motor torques tau_d,
-    5 tau_d - tau_r,d (deg, deg/s, N m; prismatic joints m, m/s, N on a right axis)."""
+    """Draw the seed paper's five result figures from a RESULT.csv|RESULT.mcap.
+
+    RESULT is written by `ejnea feedforward`.  Figures: 1 positions q_d, 2 velocities
+    q_d', 3 deflections phi_d = theta_m,d - q_d, 4 motor torques tau_d, 5 tau_d - tau_r,d;
+    revolute joints in deg, deg/s, N m, prismatic joints in m, m/s, N on a right axis."""
     from . import plot as plotting
     from .specs import load_robot
 
@@ -235,6 +238,114 @@ def batch(manifest, robot, trajectories, output_dir, fmt, workers, scheduler, sk
         for r in failed:
             click.echo(f"error: job {r.job} failed: {r.error}", err=True)
         sys.exit(1)
+
+
+def _tracking_inputs(robot, trajectory, plant):
+    from .specs import check_pair, load_robot, load_trajectory
+
+    rob, traj = load_robot(robot), load_trajectory(trajectory)
+    check_pair(rob, traj)
+    plant_rob = rob
+    if plant:
+        plant_rob = load_robot(plant)
+        if plant_rob.N != rob.N:
+            raise click.UsageError(f"--plant {plant}: has {plant_rob.N} joints but {robot} has {rob.N}")
+    return rob, traj, plant_rob
+
+
+def _write_tracking(output, fmt, res, rob, traj, inputs, extra):
+    from .outputs import tracking_layout, write_result
+
+    write_result(output, fmt, [res], rob, traj, inputs, tracking_layout(), extra)
+
+
+_TRACK_COMMON = [
+    click.argument("robot"),
+    click.argument("trajectory"),
+    click.option("-o", "--output", required=True, metavar="OUT.csv|OUT.mcap", help="Result file."),
+    click.option("--format", "fmt", type=click.Choice(["csv", "mcap"], case_sensitive=False),
+                 help="Output format (default: from the extension)."),
+    click.option("--plant", metavar="OTHER_ROBOT.yaml",
+                 help="Simulate this robot instead of ROBOT (model mismatch)."),
+    click.option("--max-step", type=float, default=1e-4, show_default=True, metavar="H",
+                 help="Largest RK4 step, s."),
+]
+
+
+def _track_options(fn):
+    for deco in reversed(_TRACK_COMMON):
+        fn = deco(fn)
+    return fn
+
+
+@main.command()
+@_track_options
+@click.option("--poles", type=float, metavar="P",
+              help="Place all four poles of every joint at -P (1/s); default 20.")
+@click.option("--gains", "gains_file", metavar="GAINS.yaml",
+              help="Explicit gains {K0, K1, K2, K3}, each a number or one per joint.")
+@click.option("--initial-error", type=float, default=0.0, show_default=True, metavar="E",
+              help="Offset every link position by E (rad or m) at t_0.")
+@click.option("--control-period", type=float, metavar="DT",
+              help="Sample and hold the control law every DT s (default: continuous).")
+@reports_errors
+def track(robot, trajectory, output, fmt, plant, max_step, poles, gains_file, initial_error,
+          control_period):
+    """Closed-loop tracking of TRAJECTORY by feedback linearization (seed Sec. IV).
+
+    Columns: q_d, q, e = q_d - q, tau, theta_m, tau_e (N each)."""
+    import numpy as np
+
+    from .control import Gains, run
+    from .outputs import output_format
+    from .specs import load_gains
+
+    fmt = output_format(output, fmt)
+    if poles is not None and gains_file:
+        raise click.UsageError("give --poles or --gains, not both")
+    if poles is not None and not poles > 0:
+        raise click.BadParameter(f"must be > 0, got {poles:g}", param_hint="--poles")
+    if not max_step > 0:
+        raise click.BadParameter(f"must be > 0, got {max_step:g}", param_hint="--max-step")
+    rob, traj, plant_rob = _tracking_inputs(robot, trajectory, plant)
+    gains = load_gains(gains_file, rob.N) if gains_file else Gains.from_poles(poles or 20.0, rob.N)
+    if control_period is not None:
+        ratio = traj.sample_time / control_period if control_period > 0 else 0.0
+        if not control_period > 0 or abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
+            raise click.BadParameter(f"{control_period:g} s does not divide the sample time "
+                                     f"{traj.sample_time:g} s", param_hint="--control-period")
+    res = run(rob, traj, gains, initial_error, control_period, plant_rob, max_step)
+    extra = {"mode": "closed loop", "gains": json.dumps({k: getattr(gains, k).tolist()
+                                                          for k in ("K0", "K1", "K2", "K3")}),
+             "initial_error": initial_error, "control_period": control_period or "continuous",
+             "integration_step": res.step, "plant": plant or robot}
+    _write_tracking(output, fmt, res, rob, traj, (robot, trajectory), extra)
+    err = np.abs(res.e).max(axis=0)
+    click.echo(f"wrote {output}: {len(res.t)} samples, RK4 step {res.step:g} s; largest |e| "
+               f"{err.max():.3g}, final |e| {np.abs(res.e[-1]).max():.3g}")
+
+
+@main.command()
+@_track_options
+@reports_errors
+def simulate(robot, trajectory, output, fmt, plant, max_step):
+    """Apply the feedforward tau_d open loop from the trajectory's exact initial state and
+    report how far the link motion drifts from q_d (an end-to-end check)."""
+    import numpy as np
+
+    from .control import run
+    from .outputs import output_format
+
+    fmt = output_format(output, fmt)
+    if not max_step > 0:
+        raise click.BadParameter(f"must be > 0, got {max_step:g}", param_hint="--max-step")
+    rob, traj, plant_rob = _tracking_inputs(robot, trajectory, plant)
+    res = run(rob, traj, None, 0.0, None, plant_rob, max_step)
+    extra = {"mode": "open loop", "integration_step": res.step, "plant": plant or robot}
+    _write_tracking(output, fmt, res, rob, traj, (robot, trajectory), extra)
+    drift = np.abs(res.e).max(axis=0)
+    click.echo(f"wrote {output}: {len(res.t)} samples, RK4 step {res.step:g} s; drift "
+               f"max |q - q_d| per joint: " + " ".join(f"{d:.3g}" for d in drift))
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -262,10 +262,12 @@ def _torque(mode, ctrl, plant, gains, x, qd, tau_ff, tau):
 
 
 @njit(cache=True)
-def _rk4(mode, ctrl, plant, gains, x, desired, tau_ff, h, n_steps, hold, every, xs, taus):
+def _rk4(mode, ctrl, plant, gains, x, desired, tau_ff, end, tau_ff_end, h, n_steps, hold, every,
+         xs, taus):
     """n_steps RK4 steps of size h from x (updated in place).  desired, tau_ff: (2 n + 1, ...)
-    at half steps.  hold > 0: the torque is sampled every `hold` steps and held.  Records x
-    and the applied torque every `every` steps (before the step) into xs, taus."""
+    at half steps; end, tau_ff_end: the same at each step's end as left limits (the snap
+    may jump at a waypoint).  hold > 0: the torque is sampled every `hold` steps and held.
+    Records x and the applied torque every `every` steps (before the step) into xs, taus."""
     N = gains.shape[1]
     k1, k2, k3, k4 = np.empty(4 * N), np.empty(4 * N), np.empty(4 * N), np.empty(4 * N)
     xt = np.empty(4 * N)
@@ -293,7 +295,7 @@ def _rk4(mode, ctrl, plant, gains, x, desired, tau_ff, h, n_steps, hold, every, 
         _plant_rhs(plant, xt, tau, k3)
         xt[:] = x + h * k3
         if hold == 0:
-            _torque(mode, ctrl, plant, gains, xt, desired[j + 2], tau_ff[j + 2], tau)
+            _torque(mode, ctrl, plant, gains, xt, end[s], tau_ff_end[s], tau)
         _plant_rhs(plant, xt, tau, k4)
         x += h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
@@ -450,9 +452,12 @@ def run(robot: Robot, traj, gains=None, initial_error=0.0, control_period=None, 
         th = t0 + (k0 * per_sample + 0.5 * np.arange(2 * n + 1)) * h
         th[-1] = traj.sample_times(k1, k1 + 1)[0]
         des = traj.evaluate(th, scale)                                  # (5, 2n+1, N)
-        ff = ejnea(robot, *des) if mode == 1 else np.zeros((2 * n + 1, robot.N))
-        _rk4(mode, ctrl_m, plant_m, g, x, np.ascontiguousarray(des.transpose(1, 0, 2)),
-             ff, h, n, hold, per_sample, xs[k0:k1], taus[k0:k1])
+        end = traj.evaluate(th[2::2], scale, left=True)                 # (5, n, N)
+        ff, ff_end = ((ejnea(robot, *des), ejnea(robot, *end)) if mode == 1 else
+                      (np.zeros((2 * n + 1, robot.N)), np.zeros((n, robot.N))))
+        _rk4(mode, ctrl_m, plant_m, g, x, np.ascontiguousarray(des.transpose(1, 0, 2)), ff,
+             np.ascontiguousarray(end.transpose(1, 0, 2)), ff_end, h, n, hold, per_sample,
+             xs[k0:k1], taus[k0:k1])
     # the last sample: state and the torque that would be applied there
     tlast = traj.sample_times(K_total - 1)
     des = traj.evaluate(tlast, scale)

@@ -372,3 +372,24 @@ def load_any(path):
         return trajectory_from_mapping(data, source)
     raise SpecError(source, None, "neither a robot spec (needs 'joints') nor a trajectory spec "
                                   "(needs 'start'/'goal' or 'waypoints')")
+
+
+# ---- controller gains --------------------------------------------------------------------
+
+GAIN_FIELDS = ("K0", "K1", "K2", "K3")
+
+
+def load_gains(path_or_mapping, N: int):
+    """Gains of (13) from YAML {K0, K1, K2, K3}: each a number (every joint) or N numbers;
+    every joint's s^4 + K3 s^3 + K2 s^2 + K1 s + K0 must be Hurwitz."""
+    from .control import Gains
+
+    data, source, _ = read_yaml(path_or_mapping, "gains")
+    top = Node(data, source)
+    top.check_keys(GAIN_FIELDS, required=GAIN_FIELDS)
+    ks = [np.full(N, top.number(k)) if not isinstance(data[k], list) else top.vector(k, N)
+          for k in GAIN_FIELDS]
+    try:
+        return Gains(*ks)
+    except ValueError as e:
+        raise SpecError(source, None, str(e)) from None

@@ -60,13 +60,17 @@ class Trajectory:
         t[k == K - 1] = self.times[-1]
         return t
 
-    def evaluate(self, t, scale=1.0) -> np.ndarray:
+    def evaluate(self, t, scale=1.0, left=False) -> np.ndarray:
         """(5, T, N): q and its first four derivatives at times t, times `scale` (N,).
-        A sample on an interior waypoint belongs to the segment starting there."""
+        A sample on an interior waypoint belongs to the segment starting there (to the one
+        ending there with left=True: the left limit, where the snap may differ)."""
         t = np.asarray(t, float)
         S = len(self.times) - 1
         h_all = np.diff(self.times)
-        seg = np.searchsorted(self.times, t + 1e-9 * self.sample_time, side="right") - 1
+        if left:
+            seg = np.searchsorted(self.times, t - 1e-9 * self.sample_time, side="left") - 1
+        else:
+            seg = np.searchsorted(self.times, t + 1e-9 * self.sample_time, side="right") - 1
         seg = np.clip(seg, 0, S - 1)
         h = h_all[seg]
         u = (t - self.times[seg]) / h
