@@ -1,7 +1,7 @@
 """Figures of a feedforward result like Figs. 1-5 of the seed paper (Buondonno & De Luca,
 IROS 2015, Sec. V).
 
-    t, series, meta = load("lwr.mcap")              # or: robot/trajectory meta_for(robot, traj)
+    t, series, meta = load("lwr.mcap")              # or meta = meta_for(robot, traj)
     figs = figures(t, series, meta)                 # list of matplotlib Figures
     save(figs, "plots/")                            # plots/fig1_positions.png, ...
     save(figs, "lwr.pdf")                           # one PDF, one page per figure
@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import io
 import math
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -83,7 +84,7 @@ FIGURES = (
                r"$\phi_d = \theta_{m,d} - q_d$", True, "deg", "m"),
     FigureSpec(4, "fig4_motor_torques", "tau", "Nominal motor torques", r"$\tau_d$",
                False, "N m", "N"),
-    FigureSpec(5, "fig5_torque_difference", "tau_diff", "Torque difference, elastic minus rigid joints",
+    FigureSpec(5, "fig5_torque_difference", "tau_diff", "Elastic minus rigid torque",
                r"$\tau_d - \tau_{r,d}$", False, "N m", "N"),
 )
 ALL = tuple(f.number for f in FIGURES)
@@ -255,7 +256,14 @@ def load(path, robot=None):
     if path.suffix.lower() not in (".csv", ".mcap"):
         raise OutputError(f"{path}: not an ejnea result file (expected a .csv or .mcap "
                           "result of 'ejnea feedforward')")
-    t, series, meta = read_result(path)
+    if path.suffix.lower() == ".csv" and path.is_file() and _header_only(path):
+        raise OutputError(f"{path}: not an ejnea result file (no samples)")
+    with warnings.catch_warnings():          # e.g. numpy's 'no data': the error says it
+        warnings.simplefilter("ignore")
+        t, series, meta = read_result(path)
+    if meta.get("kind") == "track" or "q_d" in series:
+        raise OutputError(f"{path}: a tracking result (of 'ejnea track' or 'ejnea simulate'), "
+                          "not a feedforward result")
     missing = [q for q in QUANTITIES if q not in series]
     if missing:
         raise OutputError(f"{path}: not an ejnea result file (no {', '.join(missing)})")
@@ -286,6 +294,16 @@ def load(path, robot=None):
                      if k in ("joint_names", "joint_types")})
     meta["file"] = str(path)
     return t, {q: np.asarray(series[q], float) for q in QUANTITIES}, meta
+
+
+def _header_only(path) -> bool:
+    """A CSV whose first line starts with 't,' and that has no data line."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            first = f.readline()
+            return first.startswith("t,") and not f.readline().strip()
+    except (OSError, UnicodeDecodeError):
+        return False          # read_result says what is wrong
 
 
 # ---- writing -------------------------------------------------------------------------

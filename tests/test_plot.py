@@ -1,0 +1,478 @@
+"""`ejnea plot` and `ejnea feedforward --plot`: the seed's Figs. 1-5, checked from the
+matplotlib Figure objects against the data (lines, values, units, colours, legend, title)
+and from the files written (names, PNG/PDF/SVG magic, PDF page count)."""
+import re
+import subprocess
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import yaml
+from click.testing import CliRunner
+from matplotlib.colors import same_color
+
+import ejnea_cli
+from ejnea_cli import plot
+from ejnea_cli.cli import main
+
+from conftest import LWR, LWR_TRAJ, PLANAR, PLANAR_TRAJ
+
+STEMS = ["fig1_positions", "fig2_velocities", "fig3_deflections", "fig4_motor_torques",
+         "fig5_torque_difference"]
+QUANTITY = {1: "q", 2: "dq", 3: "phi", 4: "tau", 5: "tau_diff"}
+UNIT = {1: "[deg]", 2: "[deg/s]", 3: "[deg]", 4: "[N m]", 5: "[N m]"}
+PRISMATIC_UNIT = {1: "[m]", 2: "[m/s]", 3: "[m]", 4: "[N]", 5: "[N]"}
+ANGLE = {1: True, 2: True, 3: True, 4: False, 5: False}
+# the seed's coding, joints 1..7
+SEED = [("blue", "-"), ("blue", "--"), ("red", "-"), ("red", "--"), ("green", "-"),
+        ("green", "--"), ("yellow", "-")]
+HUE = {"blue": "#0000ff", "red": "#e00000", "green": "#008000", "yellow": "#e6b800"}
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+def run(*args):
+    return CliRunner().invoke(main, [str(a) for a in args])
+
+
+def joint_lines(fig):
+    """The joint curves of a figure, in joint order (left axis first, then right)."""
+    return [line for ax in fig.axes for line in ax.get_lines()]
+
+
+def expected(series, k, prismatic):
+    """What figure k must draw per joint: degrees for revolute angles, raw otherwise."""
+    data = np.asarray(series[QUANTITY[k]], float)
+    return [data[:, i] if (prismatic[i] or not ANGLE[k]) else np.degrees(data[:, i])
+            for i in range(data.shape[1])]
+
+
+def legend_labels(fig):
+    (legend,) = fig.legends
+    return [t.get_text() for t in legend.get_texts()]
+
+
+def pdf_pages(data: bytes) -> int:
+    return len(re.findall(rb"/Type\s*/Page(?!s)", data))
+
+
+@pytest.fixture(scope="module")
+def lwr():
+    robot, traj = ejnea_cli.load_robot(LWR), ejnea_cli.load_trajectory(LWR_TRAJ)
+    res = ejnea_cli.feedforward(robot, traj)
+    return robot, traj, res
+
+
+@pytest.fixture(scope="module")
+def lwr_figs(lwr):
+    robot, traj, res = lwr
+    series = {q: getattr(res, q) for q in plot.QUANTITIES}
+    return plot.figures(res.t, series, plot.meta_for(robot, traj)), series
+
+
+# ---- line coding -----------------------------------------------------------------------
+
+def test_line_styles_follow_the_seed_coding_and_stay_distinct():
+    for i, (hue, style) in enumerate(SEED):
+        colour, ls = plot.line_style(i)
+        assert same_color(colour, HUE[hue]) and ls == style, i
+    assert plot.line_style(7) == (HUE["yellow"], "--")            # joint 8: dashed yellow
+    styles = [plot.line_style(i) for i in range(32)]
+    assert len(set(styles)) == 32                                  # distinct up to 32 joints
+    assert {ls for _, ls in styles[16:]} == {"-.", ":"}            # the second round
+    assert plot.line_style(32) == plot.line_style(0)               # then documented repeat
+
+
+# ---- what is drawn: the LWR, 7 revolute joints -------------------------------------------
+
+@pytest.mark.parametrize("k", [1, 2, 3, 4, 5])
+def test_lwr_figure_draws_the_data_with_the_seed_styles(lwr, lwr_figs, k):
+    robot, traj, res = lwr
+    figs, series = lwr_figs
+    fig = figs[k - 1]
+    assert fig.get_label() == STEMS[k - 1]
+    assert len(fig.axes) == 1                                       # all revolute: one axis
+    lines = joint_lines(fig)
+    assert len(lines) == robot.N == 7
+    for i, (line, want) in enumerate(zip(lines, expected(series, k, robot.prismatic))):
+        np.testing.assert_array_equal(line.get_xdata(), res.t)
+        np.testing.assert_array_equal(line.get_ydata(), want)
+        hue, style = SEED[i]
+        assert same_color(line.get_color(), HUE[hue]) and line.get_linestyle() == style
+    assert legend_labels(fig) == [f"j{i}" for i in range(1, 8)]
+    ax = fig.axes[0]
+    assert UNIT[k] in ax.get_ylabel() and ax.get_xlabel() == "time [s]"
+    title = ax.get_title()
+    assert "kuka-lwr" in title and "lwr-rest-to-rest" in title and f"Fig. {k}" in title
+
+
+def test_degrees_are_degrees(lwr_figs):
+    """The positions start and end at the trajectory's start and goal, given in deg."""
+    figs, _ = lwr_figs
+    start = [-100, -90, 110, -100, -90, 90, -110]
+    goal = [100, 90, -100, 80, 100, -80, 105]
+    ys = [line.get_ydata() for line in joint_lines(figs[0])]
+    np.testing.assert_allclose([y[0] for y in ys], start, atol=1e-9)
+    np.testing.assert_allclose([y[-1] for y in ys], goal, atol=1e-9)
+
+
+def test_figure_selection_and_bad_numbers(lwr_figs):
+    _, series = lwr_figs
+    t = np.arange(len(series["q"]), dtype=float)
+    figs = plot.figures(t, series, figures=(4,))
+    assert [f.get_label() for f in figs] == ["fig4_motor_torques"]
+    assert legend_labels(figs[0]) == [f"joint {i}" for i in range(1, 8)]    # no names known
+    with pytest.raises(ValueError):
+        plot.figures(t, series, figures=(6,))
+
+
+def test_more_than_seven_joints_get_distinct_documented_styles():
+    N, T = 20, 50
+    rng = np.random.default_rng(3)
+    series = {q: rng.normal(size=(T, N)) for q in plot.QUANTITIES}
+    names = [f"axis-{i}" for i in range(N)]
+    figs = plot.figures(np.linspace(0, 1, T), series,
+                        {"robot": "snake", "trajectory": "wiggle", "joint_names": names})
+    for k, fig in enumerate(figs, start=1):
+        lines = joint_lines(fig)
+        assert len(lines) == N
+        styles = [(line.get_color(), line.get_linestyle()) for line in lines]
+        assert len(set(styles)) == N
+        assert styles == [plot.line_style(i) for i in range(N)]
+        for line, want in zip(lines, expected(series, k, np.zeros(N, bool))):
+            np.testing.assert_array_equal(line.get_ydata(), want)
+        assert legend_labels(fig) == names
+
+
+# ---- prismatic joints: a second y axis in m, m/s, N --------------------------------------
+
+def rpr_spec():
+    """The planar arm with a prismatic joint between its two revolute ones (R-P-R)."""
+    spec = yaml.safe_load(PLANAR.read_text())
+    shoulder, elbow = spec["joints"]
+    slider = {"name": "slider", "type": "prismatic",
+              "dh": {"alpha": 0, "a": 0.0, "d": 0.0, "theta": 0.0},
+              "link": {"mass": 0.8, "com": [0.0, 0.0, -0.05],
+                       "inertia": [0.001, 0, 0, 0.001, 0, 0.0005]},
+              "drive": {"inertia": 2.0, "stiffness": 5000}}
+    spec["name"] = "planar-rpr"
+    spec["joints"] = [shoulder, slider, elbow]
+    traj = {"name": "rpr-rest-to-rest", "unit": "deg", "duration": 1.0, "sample_time": 0.01,
+            "start": [-30, 0.1, 0], "goal": [60, 0.3, 45]}     # slider in m
+    return spec, traj
+
+
+def test_prismatic_joint_goes_on_a_secondary_axis_in_metres():
+    spec, traj_spec = rpr_spec()
+    robot, traj = ejnea_cli.load_robot(spec), ejnea_cli.load_trajectory(traj_spec)
+    assert robot.prismatic.tolist() == [False, True, False]
+    res = ejnea_cli.feedforward(robot, traj)
+    series = {q: getattr(res, q) for q in plot.QUANTITIES}
+    figs = plot.figures(res.t, series, plot.meta_for(robot, traj))
+    for k, fig in enumerate(figs, start=1):
+        left, right = fig.axes
+        assert [ln.get_label() for ln in left.get_lines()] == ["shoulder", "elbow"]
+        assert [ln.get_label() for ln in right.get_lines()] == ["slider"]
+        want = expected(series, k, robot.prismatic)
+        np.testing.assert_array_equal(left.get_lines()[0].get_ydata(), want[0])
+        np.testing.assert_array_equal(right.get_lines()[0].get_ydata(), want[1])   # raw SI
+        np.testing.assert_array_equal(left.get_lines()[1].get_ydata(), want[2])
+        assert UNIT[k] in left.get_ylabel()
+        assert PRISMATIC_UNIT[k] in right.get_ylabel() and "prismatic" in right.get_ylabel()
+        # joint order and coding are kept across the two axes
+        assert [(ln.get_color(), ln.get_linestyle())
+                for ln in (left.get_lines()[0], right.get_lines()[0], left.get_lines()[1])] \
+            == [plot.line_style(i) for i in range(3)]
+        assert legend_labels(fig) == ["shoulder", "slider", "elbow"]
+    ys = figs[0].axes[1].get_lines()[0].get_ydata()
+    assert ys[0] == pytest.approx(0.1) and ys[-1] == pytest.approx(0.3)      # start, goal in m
+
+
+def test_all_prismatic_uses_one_axis_in_metres():
+    series = {q: np.ones((3, 2)) for q in plot.QUANTITIES}
+    figs = plot.figures([0, 1, 2], series, {"joint_types": ["prismatic"] * 2})
+    for k, fig in enumerate(figs, start=1):
+        (ax,) = fig.axes
+        assert PRISMATIC_UNIT[k] in ax.get_ylabel()
+        for line in ax.get_lines():
+            np.testing.assert_array_equal(line.get_ydata(), [1, 1, 1])
+
+
+def test_cli_robot_option_supplies_types_for_a_csv(tmp_path):
+    spec, traj_spec = rpr_spec()
+    rob, tr = tmp_path / "rpr.yaml", tmp_path / "rpr_traj.yaml"
+    rob.write_text(yaml.safe_dump(spec))
+    tr.write_text(yaml.safe_dump(traj_spec))
+    csv = tmp_path / "rpr__rpr_traj.csv"
+    assert run("feedforward", rob, tr, "-o", csv).exit_code == 0
+    t, series, meta = plot.load(csv, ejnea_cli.load_robot(rob))
+    assert meta["joint_names"] == ["shoulder", "slider", "elbow"]
+    assert meta["joint_types"] == ["revolute", "prismatic", "revolute"]
+    assert meta["robot"] == "planar-rpr" and meta["trajectory"] == "rpr_traj"
+    fig = plot.figures(t, series, meta, figures=(1,))[0]
+    assert len(fig.axes) == 2 and "[m]" in fig.axes[1].get_ylabel()
+    r = run("plot", csv, "--robot", rob, "-o", tmp_path / "figs", "--figure", "1")
+    assert r.exit_code == 0, r.output
+    assert sorted(p.name for p in (tmp_path / "figs").iterdir()) == ["fig1_positions.png"]
+
+
+# ---- decimation ------------------------------------------------------------------------
+
+def test_collector_decimates_a_stream_like_decimate_indices():
+    total, width = 50_003, 3
+    t = np.arange(total) * 1e-3
+    data = np.arange(total * width, dtype=float).reshape(total, width)
+    chunks = [SimpleNamespace(t=t[a:a + 7000], **{q: data[a:a + 7000] * (j + 1)
+                                                  for j, q in enumerate(plot.QUANTITIES)})
+              for a in range(0, total, 7000)]
+    col = plot.Collector(total, max_points=1000)
+    assert list(col.watch(iter(chunks))) == chunks                  # passes chunks through
+    tt, series = col.result()
+    idx = plot.decimate_indices(total, 1000)
+    assert len(idx) <= 1000 and idx[0] == 0 and idx[-1] == total - 1
+    np.testing.assert_array_equal(tt, t[idx])
+    for j, q in enumerate(plot.QUANTITIES):
+        np.testing.assert_array_equal(series[q], data[idx] * (j + 1))
+    # short results are kept whole, and decimating again changes nothing
+    assert len(plot.decimate_indices(401)) == 401
+    assert len(plot.decimate_indices(len(idx), 1000)) == len(idx)
+    assert len(plot.decimate_indices(10 ** 6)) <= plot.MAX_POINTS
+
+
+# ---- command line ----------------------------------------------------------------------
+
+def test_plot_a_csv_to_a_directory_of_pngs(tmp_path):
+    csv = tmp_path / "planar-2r__planar-2r-waypoints.csv"
+    assert run("feedforward", PLANAR, PLANAR_TRAJ, "-o", csv).exit_code == 0
+    out = tmp_path / "new" / "figs"                                 # created if missing
+    r = run("plot", csv, "-o", out)
+    assert r.exit_code == 0, r.output
+    assert sorted(p.name for p in out.iterdir()) == sorted(f"{s}.png" for s in STEMS)
+    for s in STEMS:
+        data = (out / f"{s}.png").read_bytes()
+        assert data.startswith(PNG)
+        w, h = int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+        assert (w, h) == (1200, 675)
+    # a CSV has no metadata: the batch-style stem names robot and trajectory
+    t, series, meta = plot.load(csv)
+    assert (meta["robot"], meta["trajectory"]) == ("planar-2r", "planar-2r-waypoints")
+    assert meta.get("joint_names") is None
+    figs = plot.figures(t, series, meta)
+    assert "planar-2r, planar-2r-waypoints" in figs[0].axes[0].get_title()
+    assert legend_labels(figs[0]) == ["joint 1", "joint 2"]
+    # with --robot the joints are named
+    t, series, meta = plot.load(csv, ejnea_cli.load_robot(PLANAR))
+    assert legend_labels(plot.figures(t, series, meta, (1,))[0]) == ["shoulder", "elbow"]
+
+
+def test_csv_without_batch_stem_is_titled_by_its_stem(tmp_path):
+    csv = tmp_path / "my run.csv"
+    assert run("feedforward", PLANAR, PLANAR_TRAJ, "-o", csv).exit_code == 0
+    t, series, meta = plot.load(csv)
+    assert "my run" in plot.figures(t, series, meta, (1,))[0].axes[0].get_title()
+    t, series, meta = plot.load(csv, ejnea_cli.load_robot(PLANAR))
+    title = plot.figures(t, series, meta, (1,))[0].axes[0].get_title()
+    assert "planar-2r" in title and "my run.csv" in title
+
+
+def test_plot_an_mcap_to_one_pdf_and_to_svgs(tmp_path, lwr):
+    robot, traj, res = lwr
+    mcap = tmp_path / "lwr.mcap"
+    assert run("feedforward", LWR, LWR_TRAJ, "-o", mcap).exit_code == 0
+    t, series, meta = plot.load(mcap)                        # names from the metadata record
+    assert meta["robot"] == "kuka-lwr" and meta["trajectory"] == "lwr-rest-to-rest"
+    figs = plot.figures(t, series, meta)
+    for k, fig in enumerate(figs, start=1):
+        lines = joint_lines(fig)
+        assert len(lines) == 7 and legend_labels(fig) == [f"j{i}" for i in range(1, 8)]
+        for line, want in zip(lines, expected({q: getattr(res, q) for q in plot.QUANTITIES},
+                                              k, robot.prismatic)):
+            np.testing.assert_array_equal(line.get_ydata(), want)
+        assert "kuka-lwr" in fig.axes[0].get_title()
+
+    pdf = tmp_path / "lwr.pdf"
+    r = run("plot", mcap, "-o", pdf)
+    assert r.exit_code == 0, r.output
+    data = pdf.read_bytes()
+    assert data.startswith(b"%PDF-") and pdf_pages(data) == 5
+    assert not list(tmp_path.glob(".*.part"))                # no temporary left behind
+
+    r = run("plot", mcap, "-o", tmp_path / "svg", "--format", "svg")
+    assert r.exit_code == 0, r.output
+    for s in STEMS:
+        text = (tmp_path / "svg" / f"{s}.svg").read_bytes()
+        assert text.lstrip().startswith(b"<?xml") and b"<svg" in text[:2000]
+
+    r = run("plot", mcap, "-o", tmp_path / "pdfs", "--format", "pdf", "--figure", "3",
+            "--figure", "5")
+    assert r.exit_code == 0, r.output
+    assert sorted(p.name for p in (tmp_path / "pdfs").iterdir()) == \
+        ["fig3_deflections.pdf", "fig5_torque_difference.pdf"]
+    assert pdf_pages((tmp_path / "pdfs" / "fig3_deflections.pdf").read_bytes()) == 1
+
+
+def test_one_figure_to_one_png_file(tmp_path):
+    csv = tmp_path / "p.csv"
+    assert run("feedforward", PLANAR, PLANAR_TRAJ, "-o", csv).exit_code == 0
+    r = run("plot", csv, "--figure", "4", "-o", tmp_path / "tau.png")
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "tau.png").read_bytes().startswith(PNG)
+
+
+def test_feedforward_plot_draws_the_computed_result(tmp_path, monkeypatch):
+    drawn = []
+    save = plot.save
+    monkeypatch.setattr(plot, "save", lambda figs, *a, **k: save(drawn.extend(figs) or figs, *a, **k))
+    out, figs_dir = tmp_path / "planar.csv", tmp_path / "plots"
+    r = run("feedforward", PLANAR, PLANAR_TRAJ, "-o", out, "--plot", figs_dir)
+    assert r.exit_code == 0, r.output
+    assert "wrote 5 figures" in r.stdout
+    assert sorted(p.name for p in figs_dir.iterdir()) == sorted(f"{s}.png" for s in STEMS)
+    assert all((figs_dir / f"{s}.png").read_bytes().startswith(PNG) for s in STEMS)
+    t, series, _ = plot.load(out)
+    assert len(drawn) == 5
+    for k, fig in enumerate(drawn, start=1):
+        lines = joint_lines(fig)
+        assert len(lines) == 2 and legend_labels(fig) == ["shoulder", "elbow"]
+        for line, want in zip(lines, expected(series, k, [False, False])):
+            np.testing.assert_array_equal(line.get_xdata(), t)
+            np.testing.assert_array_equal(line.get_ydata(), want)
+        title = fig.axes[0].get_title()
+        assert "planar-2r" in title and "planar-2r-waypoints" in title
+
+
+def test_feedforward_plot_decimates_long_results(tmp_path, monkeypatch):
+    drawn = []
+    save = plot.save
+    monkeypatch.setattr(plot, "save", lambda figs, *a, **k: save(drawn.extend(figs) or figs, *a, **k))
+    monkeypatch.setattr(plot, "MAX_POINTS", 100)
+    out = tmp_path / "planar.csv"
+    r = run("feedforward", PLANAR, PLANAR_TRAJ, "-o", out, "--plot", tmp_path / "all.pdf")
+    assert r.exit_code == 0, r.output
+    assert pdf_pages((tmp_path / "all.pdf").read_bytes()) == 5
+    t, series, _ = plot.load(out)                             # 701 samples in the file
+    idx = plot.decimate_indices(len(t), 100)
+    assert len(t) == 701 and len(idx) <= 100
+    for k, fig in enumerate(drawn, start=1):
+        for line, want in zip(joint_lines(fig), expected(series, k, [False, False])):
+            np.testing.assert_array_equal(line.get_xdata(), t[idx])
+            np.testing.assert_array_equal(line.get_ydata(), want[idx])
+
+
+def test_feedforward_with_a_bad_plot_target_writes_nothing(tmp_path):
+    blocker = tmp_path / "plots"
+    blocker.write_text("a file, not a directory")
+    out = tmp_path / "planar.csv"
+    r = run("feedforward", PLANAR, PLANAR_TRAJ, "-o", out, "--plot", blocker)
+    assert r.exit_code == 1
+    assert r.stderr.startswith(f"error: {blocker}:") and len(r.stderr.splitlines()) == 1
+    assert not out.exists()
+
+
+# ---- bad input -------------------------------------------------------------------------
+
+def _no_topic_mcap(path):
+    from mcap.writer import Writer
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        sid = w.register_schema("x", "jsonschema", b"{}")
+        cid = w.register_channel("/other", "json", sid)
+        w.add_message(cid, log_time=0, publish_time=0, data=b'{"t": 0}')
+        w.finish()
+
+
+BAD = {
+    "random.csv": lambda p: p.write_text("a,b,c\n1,2,3\n"),
+    "t-first.csv": lambda p: p.write_text("t,x,y\n0,1,2\n"),
+    "other-quantities.csv": lambda p: p.write_text("t,a_1,b_1\n0,1,2\n"),
+    "header-only.csv": lambda p: p.write_text(",".join(
+        ["t"] + [f"{q}_1" for q in plot.QUANTITIES]) + "\n"),
+    "empty.csv": lambda p: p.write_text(""),
+    "binary.csv": lambda p: p.write_bytes(PNG + bytes(range(256))),
+    "robot.yaml": lambda p: p.write_bytes(PLANAR.read_bytes()),
+    "missing.csv": lambda p: None,
+    "tracking.csv": lambda p: p.write_text("t,q_d_1,q_1,e_1\n0,1,1,0\n"),
+    "no-topic.mcap": _no_topic_mcap,
+    "garbage.mcap": lambda p: p.write_bytes(b"\x89MCAP0\r\n" + b"\0" * 40),
+}
+
+
+@pytest.mark.parametrize("name", sorted(BAD))
+def test_bad_result_file_gives_one_error_line_and_writes_nothing(tmp_path, name):
+    bad = tmp_path / name
+    BAD[name](bad)
+    out = tmp_path / "figs"
+    pdf = tmp_path / "keep.pdf"
+    pdf.write_bytes(b"%PDF- an earlier file")
+    for target in (out, pdf):
+        r = run("plot", bad, "-o", target)
+        assert r.exit_code == 1, r.output
+        assert r.stdout == ""
+        assert r.stderr.startswith(f"error: {bad}: ") and r.stderr.endswith("\n")
+        assert len(r.stderr.splitlines()) == 1, r.stderr
+        assert "Traceback" not in r.stderr
+        assert {"missing.csv": "no such file", "tracking.csv": "a tracking result"}.get(
+            name, "not an ejnea result") in r.stderr
+    assert not out.exists()
+    assert pdf.read_bytes() == b"%PDF- an earlier file"
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted({name, "keep.pdf"} - (
+        {"missing.csv"} if name == "missing.csv" else set()))
+
+
+@pytest.mark.parametrize("name", ["header-only.csv", "random.csv", "no-topic.mcap"])
+def test_bad_result_file_in_a_real_process(tmp_path, name):
+    """No warning or traceback reaches stderr outside the test runner either."""
+    bad = tmp_path / name
+    BAD[name](bad)
+    p = subprocess.run([sys.executable, "-m", "ejnea_cli", "plot", str(bad), "-o",
+                        str(tmp_path / "figs")], capture_output=True, text=True)
+    assert p.returncode == 1 and p.stdout == ""
+    assert p.stderr.startswith(f"error: {bad}: not an ejnea result file")
+    assert len(p.stderr.splitlines()) == 1, p.stderr
+    assert not (tmp_path / "figs").exists()
+
+
+@pytest.mark.parametrize("args", [["--figure", "0"], ["--figure", "6"], ["--figure", "x"],
+                                  ["--format", "jpg"]])
+def test_bad_options_are_usage_errors(tmp_path, args):
+    r = run("plot", tmp_path / "r.csv", "-o", tmp_path / "out", *args)
+    assert r.exit_code == 2 and "Traceback" not in r.output
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("args, fragment", [
+    (["-o", "{tmp}/all.png"], "holds one figure"),
+    (["-o", "{tmp}/x.pdf", "--format", "png"], "extension says pdf"),
+    (["-o", "{tmp}/r.csv"], "exists and is not a directory"),
+    (["-o", "{tmp}/out", "--robot", str(LWR)], "has 2 joints but robot 'kuka-lwr' has 7"),
+    (["-o", "{tmp}/out", "--robot", "{tmp}/nope.yaml"], "no such file"),
+])
+def test_contradictory_or_bad_options_are_one_line_errors(tmp_path, args, fragment):
+    csv = tmp_path / "r.csv"
+    assert run("feedforward", PLANAR, PLANAR_TRAJ, "-o", csv).exit_code == 0
+    r = run("plot", csv, *[a.format(tmp=tmp_path) for a in args])
+    assert r.exit_code == 1, r.output
+    assert r.stderr.startswith("error: ") and len(r.stderr.splitlines()) == 1
+    assert fragment in r.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.csv"]
+
+
+def test_matplotlib_is_not_imported_by_the_cli_at_start_up():
+    code = ("import sys; from click.testing import CliRunner; from ejnea_cli.cli import main; "
+            "r = CliRunner().invoke(main, ['--help']); assert r.exit_code == 0; "
+            "r = CliRunner().invoke(main, ['plot', '--help']); assert r.exit_code == 0; "
+            "print('matplotlib' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+
+
+def test_save_is_atomic_and_renders_before_writing(tmp_path, lwr_figs):
+    figs, _ = lwr_figs
+    written = plot.save(figs[:2], tmp_path / "d", "svg")
+    assert [p.name for p in written] == ["fig1_positions.svg", "fig2_velocities.svg"]
+    assert not list((tmp_path / "d").glob(".*"))
+    with pytest.raises(ejnea_cli.outputs.OutputError):
+        plot.save(figs, tmp_path / "two.png")
+    assert not (tmp_path / "two.png").exists()
