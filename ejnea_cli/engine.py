@@ -41,7 +41,7 @@ comes back as (N,).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from .model import PRISMATIC, Robot
 
@@ -49,156 +49,243 @@ _BINOM = np.array([[1.0, 0.0, 0.0, 0.0],
                    [1.0, 1.0, 0.0, 0.0],
                    [1.0, 2.0, 1.0, 0.0],
                    [1.0, 3.0, 3.0, 1.0]])
+LANES = 32   # samples processed side by side: every helper loops over them innermost (SIMD)
+
+# Layout: a 3-vector's derivative sequence over L lanes is an array (K, 3, L):
+# x[k, e, l] = component e of the k-th derivative, for sample l of the block.
 
 
 @njit(cache=True)
-def _cross(a, b, out, K, scale):
-    """out^(k) += scale * (a x b)^(k), k < K (Leibniz)."""
+def _cross(a, b, out, K, L):
+    """out^(k) += (a x b)^(k) = sum_j C(k, j) a^(j) x b^(k-j)   (Leibniz)."""
     for k in range(K):
         for j in range(k + 1):
-            c = scale * _BINOM[k, j]
+            c = _BINOM[k, j]
             m = k - j
-            out[k, 0] += c * (a[j, 1] * b[m, 2] - a[j, 2] * b[m, 1])
-            out[k, 1] += c * (a[j, 2] * b[m, 0] - a[j, 0] * b[m, 2])
-            out[k, 2] += c * (a[j, 0] * b[m, 1] - a[j, 1] * b[m, 0])
+            for l in range(L):
+                out[k, 0, l] += c * (a[j, 1, l] * b[m, 2, l] - a[j, 2, l] * b[m, 1, l])
+                out[k, 1, l] += c * (a[j, 2, l] * b[m, 0, l] - a[j, 0, l] * b[m, 2, l])
+                out[k, 2, l] += c * (a[j, 0, l] * b[m, 1, l] - a[j, 1, l] * b[m, 0, l])
 
 
 @njit(cache=True)
-def _to_child(R, c, s, x, out, K):
-    """out^(k) = (E x)^(k), E = Rz(theta)^T R^T, theta's cos/sin sequences c, s."""
+def _cross_c(a, c, out, K, L, sign):
+    """out^(k) += sign * a^(k) x c, c a constant vector (sign = -1: c x a^(k))."""
+    c0, c1, c2 = sign * c[0], sign * c[1], sign * c[2]
     for k in range(K):
-        out[k, 0] = out[k, 1] = out[k, 2] = 0.0
+        for l in range(L):
+            out[k, 0, l] += a[k, 1, l] * c2 - a[k, 2, l] * c1
+            out[k, 1, l] += a[k, 2, l] * c0 - a[k, 0, l] * c2
+            out[k, 2, l] += a[k, 0, l] * c1 - a[k, 1, l] * c0
+
+
+@njit(cache=True)
+def _to_child(R, c, s, x, out, y, K, L):
+    """out^(k) = (E x)^(k), E = Rz(theta)^T R^T; c, s (K, L): derivatives of cos, sin theta."""
+    for k in range(K):
+        for l in range(L):
+            out[k, 0, l] = out[k, 1, l] = 0.0
     for m in range(K):
-        y0 = R[0, 0] * x[m, 0] + R[1, 0] * x[m, 1] + R[2, 0] * x[m, 2]
-        y1 = R[0, 1] * x[m, 0] + R[1, 1] * x[m, 1] + R[2, 1] * x[m, 2]
-        y2 = R[0, 2] * x[m, 0] + R[1, 2] * x[m, 1] + R[2, 2] * x[m, 2]
-        out[m, 2] += y2
+        for l in range(L):
+            x0, x1, x2 = x[m, 0, l], x[m, 1, l], x[m, 2, l]
+            y[0, l] = R[0, 0] * x0 + R[1, 0] * x1 + R[2, 0] * x2
+            y[1, l] = R[0, 1] * x0 + R[1, 1] * x1 + R[2, 1] * x2
+            out[m, 2, l] = R[0, 2] * x0 + R[1, 2] * x1 + R[2, 2] * x2
         for j in range(K - m):
             b = _BINOM[m + j, j]
-            out[m + j, 0] += b * (c[j] * y0 + s[j] * y1)
-            out[m + j, 1] += b * (c[j] * y1 - s[j] * y0)
+            for l in range(L):
+                out[m + j, 0, l] += b * (c[j, l] * y[0, l] + s[j, l] * y[1, l])
+                out[m + j, 1, l] += b * (c[j, l] * y[1, l] - s[j, l] * y[0, l])
 
 
 @njit(cache=True)
-def _to_parent(R, c, s, x, out, K):
+def _to_parent(R, c, s, x, out, y, K, L):
     """out^(k) = (E^T x)^(k), E^T = R Rz(theta)."""
     for k in range(K):
-        y0 = y1 = 0.0
+        for l in range(L):
+            y[0, l] = y[1, l] = 0.0
         for j in range(k + 1):
             b = _BINOM[k, j]
             m = k - j
-            y0 += b * (c[j] * x[m, 0] - s[j] * x[m, 1])
-            y1 += b * (s[j] * x[m, 0] + c[j] * x[m, 1])
-        y2 = x[k, 2]
-        for r in range(3):
-            out[k, r] = R[r, 0] * y0 + R[r, 1] * y1 + R[r, 2] * y2
+            for l in range(L):
+                y[0, l] += b * (c[j, l] * x[m, 0, l] - s[j, l] * x[m, 1, l])
+                y[1, l] += b * (s[j, l] * x[m, 0, l] + c[j, l] * x[m, 1, l])
+        for l in range(L):
+            y0, y1, y2 = y[0, l], y[1, l], x[k, 2, l]
+            out[k, 0, l] = R[0, 0] * y0 + R[0, 1] * y1 + R[0, 2] * y2
+            out[k, 1, l] = R[1, 0] * y0 + R[1, 1] * y1 + R[1, 2] * y2
+            out[k, 2, l] = R[2, 0] * y0 + R[2, 1] * y1 + R[2, 2] * y2
+
+
+@njit(cache=True)
+def _inertia_times(I, x, out, K, L):
+    """out^(k) = I x^(k), I a constant 3x3."""
+    for k in range(K):
+        for l in range(L):
+            x0, x1, x2 = x[k, 0, l], x[k, 1, l], x[k, 2, l]
+            out[k, 0, l] = I[0, 0] * x0 + I[0, 1] * x1 + I[0, 2] * x2
+            out[k, 1, l] = I[1, 0] * x0 + I[1, 1] * x1 + I[1, 2] * x2
+            out[k, 2, l] = I[2, 0] * x0 + I[2, 1] * x1 + I[2, 2] * x2
+
+
+@njit(cache=True)
+def _add(a, b, out, K, L, scale):
+    """out^(k) = a^(k) + scale * b^(k)."""
+    for k in range(K):
+        for e in range(3):
+            for l in range(L):
+                out[k, e, l] = a[k, e, l] + scale * b[k, e, l]
+
+
+@njit(cache=True)
+def _block(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, lo, L, K, out):
+    """tau_e^(0..K-1) for samples lo..lo+L-1 of Q (T, N, K+2) into out (T, N, K)."""
+    N = Q.shape[1]
+    V = K * 3 * L                    # one derivative sequence of a 3-vector
+    buf = np.zeros(2 * N * (K + 2) * L + 2 * N * K * L + (8 * N + 8) * V + 2 * L)
+    o = 0                            # (one allocation, carved into the buffers below)
+    th = buf[o:o + N * (K + 2) * L].reshape((N, K + 2, L))   # theta^(k): revolute q^(k), else 0
+    o += N * (K + 2) * L
+    dd = buf[o:o + N * (K + 2) * L].reshape((N, K + 2, L))   # d^(k): prismatic q^(k), else 0
+    o += N * (K + 2) * L
+    cs = buf[o:o + 2 * N * K * L].reshape((N, 2, K, L))      # cos(theta)^(k), sin(theta)^(k)
+    o += 2 * N * K * L
+    r = buf[o:o + N * V].reshape((N, K, 3, L))               # r_i^(k), origin of J_i in i-1
+    o += N * V
+    w = buf[o:o + (N + 1) * V].reshape((N + 1, K, 3, L))     # angular velocity, 0 = base
+    o += (N + 1) * V
+    al = buf[o:o + (N + 1) * V].reshape((N + 1, K, 3, L))    # angular acceleration
+    o += (N + 1) * V
+    acc = buf[o:o + (N + 1) * V].reshape((N + 1, K, 3, L))   # origin acceleration (with -g)
+    o += (N + 1) * V
+    F = buf[o:o + N * V].reshape((N, K, 3, L))
+    o += N * V
+    Nm = buf[o:o + N * V].reshape((N, K, 3, L))
+    o += N * V
+    f = buf[o:o + (N + 1) * V].reshape((N + 1, K, 3, L))     # index N = tip
+    o += (N + 1) * V
+    n = buf[o:o + (N + 1) * V].reshape((N + 1, K, 3, L))
+    o += (N + 1) * V
+    t1 = buf[o:o + V].reshape((K, 3, L))
+    t2 = buf[o + V:o + 2 * V].reshape((K, 3, L))
+    ew = buf[o + 2 * V:o + 3 * V].reshape((K, 3, L))
+    y = buf[o + 3 * V:o + 3 * V + 2 * L].reshape((2, L))
+    for e in range(3):
+        for l in range(L):
+            acc[0, 0, e, l] = -gravity[e]                                  # a_0 = -g
+            f[N, 0, e, l] = wrench_tip[e]
+            n[N, 0, e, l] = wrench_tip[3 + e]
+    for i in range(N):
+        q = dd[i] if jtype[i] == PRISMATIC else th[i]
+        for k in range(K + 2):
+            for l in range(L):
+                q[k, l] = Q[lo + l, i, k]
+        c, s = cs[i, 0], cs[i, 1]
+        for l in range(L):
+            c[0, l], s[0, l] = np.cos(th[i, 0, l]), np.sin(th[i, 0, l])
+        for k in range(K - 1):                        # c' = -s theta', s' = c theta'
+            for j in range(k + 1):
+                b = _BINOM[k, j]
+                for l in range(L):
+                    c[k + 1, l] -= b * th[i, k - j + 1, l] * s[j, l]
+                    s[k + 1, l] += b * th[i, k - j + 1, l] * c[j, l]
+    # ---- forward recursion, base to tip: (17)-(26) ---------------------------------
+    for i in range(N):
+        pris = jtype[i] == PRISMATIC
+        c, s = cs[i, 0], cs[i, 1]
+        # parent side of (21): a + al x r + w x (w x r), in body i-1
+        _add(acc[i], acc[i], t2, K, L, 0.0)
+        t1[:] = 0.0
+        if pris:                                      # r_i = p_tree + d_i R_tree z moves
+            for k in range(K):
+                for e in range(3):
+                    for l in range(L):
+                        r[i, k, e, l] = R_tree[i, e, 2] * dd[i, k, l] + (p_tree[i, e] if k == 0 else 0.0)
+            _cross(w[i], r[i], t1, K, L)
+            _cross(al[i], r[i], t2, K, L)
+        else:
+            _cross_c(w[i], p_tree[i], t1, K, L, 1.0)
+            _cross_c(al[i], p_tree[i], t2, K, L, 1.0)
+        _cross(w[i], t1, t2, K, L)
+        _to_child(R_tree[i], c, s, t2, acc[i + 1], y, K, L)
+        _to_child(R_tree[i], c, s, w[i], ew, y, K, L)
+        _to_child(R_tree[i], c, s, al[i], al[i + 1], y, K, L)
+        _add(ew, ew, w[i + 1], K, L, 0.0)
+        for k in range(K):
+            for l in range(L):
+                w[i + 1, k, 2, l] += th[i, k + 1, l]                      # (17)
+                al[i + 1, k, 2, l] += th[i, k + 2, l]                     # (18)
+                acc[i + 1, k, 2, l] += dd[i, k + 2, l]                    # (21)
+            for j in range(k + 1):
+                b = _BINOM[k, j]
+                for l in range(L):
+                    bt, bd = b * th[i, k - j + 1, l], 2.0 * b * dd[i, k - j + 1, l]
+                    al[i + 1, k, 0, l] += bt * ew[j, 1, l]                # (E w) x theta' z
+                    al[i + 1, k, 1, l] -= bt * ew[j, 0, l]
+                    acc[i + 1, k, 0, l] += bd * w[i + 1, j, 1, l]         # 2 w x d' z
+                    acc[i + 1, k, 1, l] -= bd * w[i + 1, j, 0, l]
+        # (22) CoM acceleration, (27)-(29) force, (30)-(32) moment
+        t1[:] = 0.0
+        _cross_c(w[i + 1], com[i], t1, K, L, 1.0)
+        _add(acc[i + 1], acc[i + 1], t2, K, L, 0.0)
+        _cross_c(al[i + 1], com[i], t2, K, L, 1.0)
+        _cross(w[i + 1], t1, t2, K, L)
+        _add(t2, t2, F[i], K, L, mass[i] - 1.0)                           # F = m a_c
+        _inertia_times(inertia[i], al[i + 1], Nm[i], K, L)
+        _inertia_times(inertia[i], w[i + 1], t1, K, L)
+        _cross(w[i + 1], t1, Nm[i], K, L)
+    # ---- backward recursion, tip to base: (33)-(41) --------------------------------
+    for i in range(N - 1, -1, -1):
+        if i == N - 1:
+            _add(f[N], f[N], t1, K, L, 0.0)
+            _add(n[N], n[N], t2, K, L, 0.0)
+        else:
+            c, s = cs[i + 1, 0], cs[i + 1, 1]
+            _to_parent(R_tree[i + 1], c, s, f[i + 1], t1, y, K, L)
+            _to_parent(R_tree[i + 1], c, s, n[i + 1], t2, y, K, L)
+            if jtype[i + 1] == PRISMATIC:
+                _cross(r[i + 1], t1, t2, K, L)
+            else:
+                _cross_c(t1, p_tree[i + 1], t2, K, L, -1.0)
+        _add(t1, F[i], f[i], K, L, 1.0)                                   # (33)-(35)
+        _add(t2, Nm[i], n[i], K, L, 1.0)                                  # (36)-(38)
+        _cross_c(F[i], com[i], n[i], K, L, -1.0)                          # + p_ci x F_i
+        side = f[i] if jtype[i] == PRISMATIC else n[i]
+        for k in range(K):
+            for l in range(L):
+                out[lo + l, i, k] = side[k, 2, l]                         # (39)-(41)
 
 
 @njit(cache=True)
 def _tau_e_kernel(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, P, out):
     """Derivatives 0..P of tau_e for every sample.  Q: (T, N, P+3) with q^(0..P+2);
-    out: (T, N, P+1).  wrench_tip: (f, n) the tip exerts on the environment,
-    in joint frame N about its origin."""
-    T, N = Q.shape[0], Q.shape[1]
-    K = P + 1
-    th = np.zeros((N, K + 2))        # theta^(k)
-    dd = np.zeros((N, K + 2))        # d^(k)
-    cs = np.zeros((N, 2, K))         # cos(theta)^(k), sin(theta)^(k)
-    r = np.zeros((N, K, 3))          # r_i^(k), origin of J_i in body i-1
-    w = np.zeros((N + 1, K, 3))      # index 0 = base
-    al = np.zeros((N + 1, K, 3))
-    acc = np.zeros((N + 1, K, 3))
-    F = np.zeros((N, K, 3))
-    Nm = np.zeros((N, K, 3))
-    f = np.zeros((N + 1, K, 3))      # index N = tip
-    n = np.zeros((N + 1, K, 3))
-    t1 = np.zeros((K, 3))
-    t2 = np.zeros((K, 3))
-    ew = np.zeros((K, 3))
-    pc = np.zeros((K, 3))
-    Iw = np.zeros((K, 3))
-    acc[0, 0, :] = -gravity
-    f[N, 0, :] = wrench_tip[:3]
-    n[N, 0, :] = wrench_tip[3:]
-    for t in range(T):
-        # ---- forward recursion, base to tip: (17)-(26) -----------------------
-        for i in range(N):
-            for k in range(K + 2):
-                if jtype[i] == PRISMATIC:
-                    dd[i, k] = Q[t, i, k]
-                else:
-                    th[i, k] = Q[t, i, k]
-            c, s = cs[i, 0], cs[i, 1]
-            c[0], s[0] = np.cos(th[i, 0]), np.sin(th[i, 0])
-            for k in range(K - 1):          # c' = -s theta', s' = c theta'
-                c[k + 1] = s[k + 1] = 0.0
-                for j in range(k + 1):
-                    b = _BINOM[k, j] * th[i, k - j + 1]
-                    c[k + 1] -= b * s[j]
-                    s[k + 1] += b * c[j]
-            for k in range(K):
-                for e in range(3):
-                    r[i, k, e] = R_tree[i, e, 2] * dd[i, k]
-            r[i, 0, :] += p_tree[i]
-            # parent side of (21): a + al x r + w x (w x r), in body i-1
-            t1[:] = 0.0
-            _cross(w[i], r[i], t1, K, 1.0)
-            t2[:] = acc[i]
-            _cross(al[i], r[i], t2, K, 1.0)
-            _cross(w[i], t1, t2, K, 1.0)
-            _to_child(R_tree[i], c, s, t2, acc[i + 1], K)
-            _to_child(R_tree[i], c, s, w[i], ew, K)
-            _to_child(R_tree[i], c, s, al[i], al[i + 1], K)
-            for k in range(K):
-                w[i + 1, k, :] = ew[k]
-                w[i + 1, k, 2] += th[i, k + 1]                       # (17)
-                al[i + 1, k, 2] += th[i, k + 2]                      # (18)
-                acc[i + 1, k, 2] += dd[i, k + 2]                     # (21)
-                for j in range(k + 1):
-                    b = _BINOM[k, j]
-                    bt, bd = b * th[i, k - j + 1], 2.0 * b * dd[i, k - j + 1]
-                    al[i + 1, k, 0] += bt * ew[j, 1]                  # (E w) x theta' z
-                    al[i + 1, k, 1] -= bt * ew[j, 0]
-                    acc[i + 1, k, 0] += bd * w[i + 1, j, 1]           # 2 w x d' z
-                    acc[i + 1, k, 1] -= bd * w[i + 1, j, 0]
-            # (22) CoM acceleration and (27) force, (30) moment, with derivatives
-            for k in range(K):
-                pc[k, :] = 0.0
-            pc[0, :] = com[i]
-            t1[:] = 0.0
-            _cross(w[i + 1], pc, t1, K, 1.0)
-            t2[:] = acc[i + 1]
-            _cross(al[i + 1], pc, t2, K, 1.0)
-            _cross(w[i + 1], t1, t2, K, 1.0)
-            for k in range(K):
-                F[i, k, :] = mass[i] * t2[k]                          # (27)-(29)
-                Nm[i, k, :] = inertia[i] @ al[i + 1, k]
-                Iw[k, :] = inertia[i] @ w[i + 1, k]
-            _cross(w[i + 1], Iw, Nm[i], K, 1.0)                       # (30)-(32)
-        # ---- backward recursion, tip to base: (33)-(41) ----------------------
-        for i in range(N - 1, -1, -1):
-            if i == N - 1:
-                t1[:] = f[N]
-                t2[:] = n[N]
-            else:
-                _to_parent(R_tree[i + 1], cs[i + 1, 0], cs[i + 1, 1], f[i + 1], t1, K)
-                _to_parent(R_tree[i + 1], cs[i + 1, 0], cs[i + 1, 1], n[i + 1], t2, K)
-                _cross(r[i + 1], t1, t2, K, 1.0)
-            for k in range(K):
-                pc[k, :] = 0.0
-            pc[0, :] = com[i]
-            for k in range(K):
-                f[i, k, :] = t1[k] + F[i, k]                          # (33)-(35)
-                n[i, k, :] = t2[k] + Nm[i, k]                         # (36)-(38)
-            _cross(pc, F[i], n[i], K, 1.0)
-            for k in range(K):
-                out[t, i, k] = f[i, k, 2] if jtype[i] == PRISMATIC else n[i, k, 2]   # (39)-(41)
+    out: (T, N, P+1).  wrench_tip: (f, n) the tip exerts on the environment, in joint
+    frame N about its origin."""
+    T = Q.shape[0]
+    for lo in range(0, T, LANES):
+        _block(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, lo,
+               min(LANES, T - lo), P + 1, out)
+
+
+@njit(cache=True, parallel=True)
+def _tau_e_kernel_parallel(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, P, out):
+    """The same, blocks of samples spread over the cores."""
+    T = Q.shape[0]
+    for b in prange((T + LANES - 1) // LANES):
+        lo = b * LANES
+        _block(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, lo,
+               min(LANES, T - lo), P + 1, out)
+
+
+_NO_WRENCH = np.zeros(6)
 
 
 def tip_wrench_in_last_joint(robot: Robot, tip_wrench) -> np.ndarray:
     """(f, n) the tip exerts on the environment, from the tip frame (seed f_{N+1},
     n_{N+1}) to joint frame N about its origin."""
-    w = np.zeros(6) if tip_wrench is None else np.asarray(tip_wrench, float).reshape(6)
+    if tip_wrench is None:
+        return _NO_WRENCH
+    w = np.asarray(tip_wrench, float).reshape(6)
     f = robot.R_tip @ w[:3]
     return np.concatenate([f, robot.R_tip @ w[3:] + np.cross(robot.p_tip, f)])
 
@@ -209,7 +296,8 @@ def tau_e_derivatives(robot: Robot, qs, tip_wrench=None) -> np.ndarray:
     Q = np.ascontiguousarray(np.stack([np.asarray(x, float) for x in qs], axis=-1))
     P = Q.shape[-1] - 3
     out = np.empty(Q.shape[:2] + (P + 1,))
-    _tau_e_kernel(robot.joint_type, robot.R_tree, robot.p_tree, robot.mass, robot.com,
+    kernel = _tau_e_kernel_parallel if Q.shape[0] >= 8 * LANES else _tau_e_kernel
+    kernel(robot.joint_type, robot.R_tree, robot.p_tree, robot.mass, robot.com,
                   robot.inertia, robot.gravity, tip_wrench_in_last_joint(robot, tip_wrench),
                   Q, P, out)
     return np.moveaxis(out, -1, 0)
@@ -252,11 +340,36 @@ def motor_layer(robot: Robot, q, dq, ddq, tau_e, dtau_e, ddtau_e):
     return theta_m, dtheta_m, ddtheta_m, tau
 
 
+@njit(cache=True)
+def _ejnea_tau(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, B, K,
+               q, dq, ddq, d3q, d4q, tau):
+    """(44): tau_d for (T, N) link motion in one compiled call (the single-sample path)."""
+    T, N = q.shape
+    Q = np.empty((T, N, 5))
+    for t in range(T):
+        for i in range(N):
+            Q[t, i, 0], Q[t, i, 1], Q[t, i, 2] = q[t, i], dq[t, i], ddq[t, i]
+            Q[t, i, 3], Q[t, i, 4] = d3q[t, i], d4q[t, i]
+    e = np.empty((T, N, 3))
+    _tau_e_kernel(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, 2, e)
+    for t in range(T):
+        for i in range(N):
+            tau[t, i] = B[i] * (ddq[t, i] + e[t, i, 2] / K[i]) + e[t, i, 0]    # (42)-(43)
+
+
 def ejnea(robot: Robot, q, dq, ddq, d3q, d4q, tip_wrench=None) -> np.ndarray:
     """tau_d = EJNEA(q_d, q_d', q_d'', q_d''', q_d'''') (44), shaped like q."""
+    q = np.asarray(q, dtype=float)
+    if q.ndim == 1 and tip_wrench is None:
+        # one sample, as a controller calls it: a single compiled call, no array glue
+        tau = np.empty((1, q.shape[0]))
+        _ejnea_tau(robot.joint_type, robot.R_tree, robot.p_tree, robot.mass, robot.com,
+                   robot.inertia, robot.gravity, _NO_WRENCH, robot.B, robot.K, q[None],
+                   *(np.asarray(x, dtype=float)[None] for x in (dq, ddq, d3q, d4q)), tau)
+        return tau[0]
     tau_e, dtau_e, ddtau_e = elastic_torques(robot, q, dq, ddq, d3q, d4q, tip_wrench)
-    return motor_layer(robot, np.asarray(q, float), np.asarray(dq, float),
-                       np.asarray(ddq, float), tau_e, dtau_e, ddtau_e)[3]
+    return motor_layer(robot, q, np.asarray(dq, float), np.asarray(ddq, float),
+                       tau_e, dtau_e, ddtau_e)[3]
 
 
 def rigid_torque(robot: Robot, q, dq, ddq, tip_wrench=None) -> np.ndarray:
