@@ -108,24 +108,29 @@ def feedforward(robot, trajectory, output, fmt, plot_to):
 @click.option("--format", "fmt", type=click.Choice(["png", "pdf", "svg"], case_sensitive=False),
               help="Figure file format in DIR (default png).")
 @click.option("--figure", "which", type=click.IntRange(1, 5), multiple=True, metavar="K",
-              help="Draw only figure K (1-5); repeat for several.")
+              help="Draw only figure K (1-5 of a feedforward result, 1-4 of a tracking "
+                   "result); repeat for several.")
 @click.option("--robot", metavar="ROBOT.yaml",
               help="Robot spec giving joint names and types (CSV results have none: "
                    "'joint i', revolute).")
 @reports_errors
 def plot(result, output, fmt, which, robot):
-    """Draw the seed paper's five result figures from a RESULT.csv|RESULT.mcap.
+    """Draw the figures of a RESULT.csv|RESULT.mcap.
 
-    RESULT is written by `ejnea feedforward`.  Figures: 1 positions q_d, 2 velocities
-    q_d', 3 deflections phi_d = theta_m,d - q_d, 4 motor torques tau_d, 5 tau_d - tau_r,d;
-    revolute joints in deg, deg/s, N m, prismatic joints in m, m/s, N on a right axis."""
+    A result of `ejnea feedforward` gets the seed paper's five figures: 1 positions q_d,
+    2 velocities q_d', 3 deflections phi_d = theta_m,d - q_d, 4 motor torques tau_d,
+    5 tau_d - tau_r,d.  A tracking result of `ejnea track` or `ejnea simulate` gets four:
+    1 tracking error e = q_d - q, 2 |e| on a log scale, 3 motor torques tau, 4 link
+    positions q over q_d.  Revolute joints in deg, deg/s, N m, prismatic joints in m,
+    m/s, N on a right axis."""
     from . import plot as plotting
     from .specs import load_robot
 
-    which = tuple(sorted(set(which))) or plotting.ALL
-    plotting.target(output, fmt, len(which))      # check before reading anything
+    plotting.target(output, fmt, len(set(which)) or len(plotting.ALL))   # check before reading
     rob = load_robot(robot) if robot else None
     t, series, meta = plotting.load(result, rob)
+    which = plotting.select(meta["kind"], which, result)   # K in range for the file's kind
+    plotting.target(output, fmt, len(which))
     written = plotting.save(plotting.figures(t, series, meta, which), output, fmt)
     click.echo(_wrote_figures(written, output))
 
@@ -180,33 +185,41 @@ def describe(spec, path) -> str:
 @click.option("-j", "--jobs", "workers", type=click.IntRange(min=1), metavar="N",
               help="Parallel workers (default: the machine's cores).")
 @click.option("--scheduler", metavar="ADDRESS",
-              help="Run the jobs on a Dask distributed cluster (needs the 'dask' extra).")
-@click.option("--skip-existing", is_flag=True, help="Skip jobs whose output file exists.")
+              help="Run the jobs on the Dask distributed cluster whose scheduler is at ADDRESS "
+                   "(e.g. tcp://host:8786; needs the 'dask' extra; the workers must see the "
+                   "same files).")
+@click.option("--connect-timeout", type=click.FloatRange(min=0, min_open=True), default=10.0,
+              show_default=True, metavar="SECONDS", help="How long to try to reach --scheduler.")
+@click.option("--skip-existing", is_flag=True,
+              help="Skip jobs whose output file exists (resumes an interrupted batch).")
 @click.option("--plot", "plot", is_flag=True, help="Also draw each job's figures into DIR/<job>/.")
 @reports_errors
-def batch(manifest, robot, trajectories, output_dir, fmt, workers, scheduler, skip_existing, plot):
+def batch(manifest, robot, trajectories, output_dir, fmt, workers, scheduler, connect_timeout,
+          skip_existing, plot):
     """Run many feedforward jobs: MANIFEST.yaml, or --robot R.yaml TRAJ.yaml... -o DIR.
 
-    Writes DIR/<robot stem>__<trajectory stem>.<format> per job and DIR/summary.csv;
-    exits non-zero if any job failed."""
-    from .batch import load_manifest, plan, run_batch, summary_table, write_summary
+    Writes DIR/<robot stem>__<trajectory stem>.<format> per job (the bytes `ejnea
+    feedforward` writes) and DIR/summary.csv; a failed job is a row of the summary, and
+    the exit status is 1 if any job failed (130 on Ctrl-C)."""
+    from .batch import Interrupted, load_manifest, plan, run_batch, summary_table, write_summary
     from .outputs import OutputError
 
     if robot:
         trajs = ((manifest,) if manifest else ()) + trajectories
         if not trajs or not output_dir:
             raise click.UsageError("the shorthand form needs --robot R.yaml TRAJ.yaml... -o DIR")
-        job_set = plan([(robot, t) for t in trajs], output_dir, (fmt or "csv").lower(), plot)
+        if os.path.exists(output_dir) and not os.path.isdir(output_dir):
+            raise OutputError(f"{output_dir}: exists and is not a directory")
+        job_set = plan([(robot, t) for t in trajs], output_dir, (fmt or "csv").lower(), plot,
+                       "command line")
     else:
-        if not manifest or trajectories or output_dir:
-            raise click.UsageError("give MANIFEST.yaml, or --robot R.yaml TRAJ.yaml... -o DIR")
-        job_set = load_manifest(manifest)
-        if plot:
-            job_set = plan([(j.robot, j.trajectory) for j in job_set.jobs], job_set.output_dir,
-                           job_set.fmt, True)
+        if not manifest or trajectories or output_dir or fmt:
+            raise click.UsageError("give MANIFEST.yaml (which sets output_dir and format), or "
+                                   "--robot R.yaml TRAJ.yaml... -o DIR [--format F]")
+        job_set = load_manifest(manifest, plot)
     out = job_set.output_dir
     if out.exists() and not out.is_dir():
-        raise OutputError(f"{out}: output_dir is not a directory")
+        raise OutputError(f"{out}: exists and is not a directory")
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
@@ -224,11 +237,19 @@ def batch(manifest, robot, trajectories, output_dir, fmt, workers, scheduler, sk
             click.echo(f"[{done}/{total}] {r.status} {r.job}" + (f": {r.error}" if r.error else ""),
                        err=True)
 
+    stopped = None
     try:
-        results = run_batch(job_set, workers, scheduler, skip_existing, progress)
+        results = run_batch(job_set, workers, scheduler, skip_existing, progress,
+                            connect_timeout)
+    except Interrupted as e:
+        stopped = e
     finally:
         if bar is not None:
             bar.__exit__(None, None, None)
+    if stopped is not None:
+        _fail(f"interrupted after {stopped.done} of {stopped.total} jobs; their outputs are "
+              "complete and nothing half-written is left (rerun with --skip-existing to "
+              "resume)", 130)
     write_summary(out / "summary.csv", results)
     click.echo(summary_table(results))
     failed = [r for r in results if r.status == "failed"]

@@ -1,10 +1,13 @@
-"""Figures of a feedforward result like Figs. 1-5 of the seed paper (Buondonno & De Luca,
-IROS 2015, Sec. V).
+"""Figures of ejnea results: a feedforward result like Figs. 1-5 of the seed paper
+(Buondonno & De Luca, IROS 2015, Sec. V), and a tracking result (of `ejnea track`, closed
+loop, or `ejnea simulate`, open loop) as four figures of its own.
 
     t, series, meta = load("lwr.mcap")              # or meta = meta_for(robot, traj)
     figs = figures(t, series, meta)                 # list of matplotlib Figures
     save(figs, "plots/")                            # plots/fig1_positions.png, ...
     save(figs, "lwr.pdf")                           # one PDF, one page per figure
+
+Feedforward results (`ejnea feedforward`):
 
 | figure | file stem | quantity | revolute | prismatic |
 |---|---|---|---|---|
@@ -13,6 +16,24 @@ IROS 2015, Sec. V).
 | 3 | fig3_deflections | phi_d = theta_m,d - q_d (`phi`) | deg | m |
 | 4 | fig4_motor_torques | tau_d (`tau`) | N m | N |
 | 5 | fig5_torque_difference | tau_d - tau_r,d (`tau_diff`) | N m | N |
+
+Tracking results (`ejnea track`, `ejnea simulate`; columns q_d, q, e, tau, ...):
+
+| figure | file stem | quantity | revolute | prismatic |
+|---|---|---|---|---|
+| 1 | fig1_tracking_error | e = q_d - q (`e`) | deg | m |
+| 2 | fig2_tracking_error_log | abs(e) on a log axis (`e`) | deg | m |
+| 3 | fig3_motor_torques | applied tau (`tau`) | N m | N |
+| 4 | fig4_link_positions | q (line) over q_d (wide light band) | deg | m |
+
+The result's kind is `meta['kind']` ('feedforward' | 'track'; when absent, 'track' if the
+series hold `q_d`); `--figure K` / `figures=` number the figures of that kind.  On the log
+axis of fig2_tracking_error_log a zero error has no place: every value below a floor is
+drawn at the floor (see `log_floor`: the smallest positive value on that axis, but at
+least 1e-16 times the largest, or 1e-16 when every value is 0), and the axes say so in a
+note at the lower right.  In fig4_link_positions each joint has its q_d as a wide,
+translucent band in the joint's colour with the simulated q drawn on top in the joint's
+line coding, so the joints stay apart and q leaving the band shows a tracking error.
 
 Revolute joints are drawn on the left y axis; prismatic joints (other units) on a second
 y axis at the right (`twinx`), or on the only axis when every joint is prismatic.  The
@@ -61,7 +82,7 @@ def line_style(i: int) -> tuple[str, str]:
     return COLOURS[colour], ROUNDS[rnd % len(ROUNDS)][second]
 
 
-# ---- the five figures ----------------------------------------------------------------
+# ---- the figures ---------------------------------------------------------------------
 
 @dataclass(frozen=True)
 class FigureSpec:
@@ -73,6 +94,7 @@ class FigureSpec:
     angle: bool        # revolute values are angles: rad -> deg
     unit: str          # revolute unit as drawn
     prismatic_unit: str
+    draw: str = "lines"     # 'lines' | 'log' (abs value, log y axis) | 'tracking' (q over q_d)
 
 
 FIGURES = (
@@ -89,10 +111,77 @@ FIGURES = (
 )
 ALL = tuple(f.number for f in FIGURES)
 QUANTITIES = tuple(f.quantity for f in FIGURES)
+
+#: The figures of a tracking result (`ejnea track` / `ejnea simulate`).
+TRACK_FIGURES = (
+    FigureSpec(1, "fig1_tracking_error", "e", "Tracking error", r"$e = q_d - q$",
+               True, "deg", "m"),
+    FigureSpec(2, "fig2_tracking_error_log", "e", "Tracking error, log scale", r"$|e|$",
+               True, "deg", "m", draw="log"),
+    FigureSpec(3, "fig3_motor_torques", "tau", "Motor torques", r"$\tau$",
+               False, "N m", "N"),
+    FigureSpec(4, "fig4_link_positions", "q", "Link positions",
+               r"$q$, $q_d$", True, "deg", "m", draw="tracking"),
+)
+TRACK_ALL = tuple(f.number for f in TRACK_FIGURES)
+#: The quantities of a tracking result that the figures draw.
+TRACK_QUANTITIES = ("q_d", "q", "e", "tau")
+KINDS = {"feedforward": FIGURES, "track": TRACK_FIGURES}
+KIND_NAMES = {"feedforward": "a feedforward result", "track": "a tracking result"}
+
 FORMATS = ("png", "pdf", "svg")
 MAX_POINTS = 20_000      # per line by default; longer results are decimated (decimate_indices)
 FIGSIZE = (8.0, 4.5)     # inches
 PNG_DPI = 150            # 1200 x 675 pixels
+LOG_FLOOR = 1e-16        # fig2_tracking_error_log: the floor's relative size and fallback
+BAND_WIDTH = 5.0         # fig4_link_positions: the q_d band (points) and its opacity
+BAND_ALPHA = 0.3
+LINE_WIDTH = 1.6
+TITLE_CHARS = 70         # longer titles put the robot, trajectory and mode on a second line
+
+
+def kind_of(meta=None, series=None) -> str:
+    """'track' or 'feedforward': meta['kind'] when it is one of them, else 'track' if
+    the series hold q_d."""
+    kind = (meta or {}).get("kind")
+    if kind in KINDS:
+        return kind
+    return "track" if series is not None and "q_d" in series else "feedforward"
+
+
+def quantities(kind: str) -> tuple:
+    """The series the figures of a result of this kind draw."""
+    return TRACK_QUANTITIES if kind == "track" else QUANTITIES
+
+
+def select(kind: str, which=None, source=None) -> tuple:
+    """The figure numbers to draw of a result of this kind: sorted `which`, or all of
+    them if it is empty or None.  A number the kind does not have raises OutputError
+    (ValueError when no source is given), one line naming `source`."""
+    specs = KINDS[kind]
+    numbers = tuple(sorted(set(which or ()))) or tuple(f.number for f in specs)
+    bad = [k for k in numbers if not 1 <= k <= len(specs)]
+    if bad:
+        names = ", ".join(f"{f.number} {f.stem}" for f in specs)
+        what = (f"{KIND_NAMES[kind]} has figures 1-{len(specs)} ({names}), "
+                f"not {', '.join(map(str, bad))}")
+        if source is None:
+            raise ValueError(f"no figure {bad[0]!r}: {what}")
+        raise OutputError(f"{source}: {what}")
+    return numbers
+
+
+def log_floor(values) -> float:
+    """The floor of a log axis drawing abs values `values` (any shape, drawn units):
+    the smallest positive value, but at least LOG_FLOOR (1e-16) times the largest (below
+    that it is rounding noise), or LOG_FLOOR when no value is positive.  Every value
+    below it, zeros in particular, is drawn at the floor."""
+    v = np.abs(np.asarray(values, float))
+    v = v[np.isfinite(v)]
+    pos = v[v > 0]
+    if pos.size == 0:
+        return LOG_FLOOR
+    return float(max(pos.min(), LOG_FLOOR * pos.max()))
 
 
 def _stride(T: int, max_points: int | None) -> int:
@@ -148,12 +237,15 @@ class Collector:
                 {q: np.concatenate(v) for q, v in self._parts.items()})
 
 
-def meta_for(robot, traj=None) -> dict:
-    """Figure metadata (robot, trajectory, joint_names, joint_types) of a Robot and an
-    optional Trajectory, the same keys `load` returns."""
-    return {"robot": robot.name, "trajectory": traj.name if traj is not None else "",
+def meta_for(robot, traj=None, kind=None, mode=None) -> dict:
+    """Figure metadata (robot, trajectory, joint_names, joint_types, and kind and mode
+    when given, e.g. kind='track', mode='closed loop') of a Robot and an optional
+    Trajectory, the same keys `load` returns."""
+    meta = {"robot": robot.name, "trajectory": traj.name if traj is not None else "",
             "joint_names": list(robot.joint_names),
             "joint_types": ["prismatic" if p else "revolute" for p in robot.prismatic]}
+    meta.update({k: v for k, v in (("kind", kind), ("mode", mode)) if v})
+    return meta
 
 
 def _plain(text) -> str:
@@ -162,30 +254,37 @@ def _plain(text) -> str:
 
 
 def subject(meta: dict) -> str:
-    """'robot, trajectory' for titles (with the file name if the trajectory is unknown)."""
+    """'robot, trajectory' for titles (with the file name if the trajectory is unknown),
+    and the mode ('closed loop' | 'open loop') of a tracking result when known."""
     parts = [str(meta.get(k) or "") for k in ("robot", "trajectory")]
     text = ", ".join(p for p in parts if p)
     f = meta.get("file")
     if not parts[1] and f and Path(f).stem != parts[0]:
         text = f"{text} ({Path(f).name})" if text else Path(f).name
+    mode = meta.get("mode") if kind_of(meta) == "track" else None
+    if mode:
+        text = f"{text}, {mode}" if text else str(mode)
     return text
 
 
-def figures(t, series, meta=None, figures=ALL, max_points=None) -> list:
-    """The seed's Figs. 1-5 (or those numbered in `figures`) of a result: t (T,) in s,
-    series {quantity: (T, N)} in SI units (needs q, dq, phi, tau, tau_diff of those drawn),
-    meta with optional robot, trajectory, joint_names, joint_types ('revolute' |
-    'prismatic', default revolute).  Each Figure's label is its file stem
-    (`fig.get_label()`); the joint lines are in joint order, on `fig.axes[0]` (revolute)
-    and, for prismatic joints, `fig.axes[1]` (right axis).  Lines longer than max_points
-    are decimated (`decimate_indices`; None: MAX_POINTS, 0: never)."""
+def figures(t, series, meta=None, figures=None, max_points=None) -> list:
+    """The figures (those numbered in `figures`, default all) of a result: t (T,) in s,
+    series {quantity: (T, N)} in SI units, meta with optional kind, robot, trajectory,
+    mode, joint_names, joint_types ('revolute' | 'prismatic', default revolute).
+
+    A feedforward result gets the seed's Figs. 1-5 (needs q, dq, phi, tau, tau_diff of
+    those drawn); a tracking result (`kind_of`: meta['kind'] == 'track', or q_d in the
+    series) figures 1-4 of TRACK_FIGURES (needs e, tau, q, q_d).  A number the kind has
+    not raises ValueError.  Each Figure's label is its file stem (`fig.get_label()`); the
+    joint lines are in joint order, on `fig.axes[0]` (revolute) and, for prismatic joints,
+    `fig.axes[1]` (right axis); in fig4_link_positions each joint has two lines, its q_d
+    band (gid 'q_d') and then its q (gid 'q').  Lines longer than max_points are decimated
+    (`decimate_indices`; None: MAX_POINTS, 0: never)."""
     meta = meta or {}
+    kind = kind_of(meta, series)
     t = np.asarray(t, float)
-    wanted = []
-    for k in figures:
-        if k not in ALL:
-            raise ValueError(f"no figure {k!r} (valid: 1-5)")
-        wanted.append(FIGURES[k - 1])
+    wanted = [KINDS[kind][k - 1] for k in select(kind, figures)] if (
+        figures is None or len(figures)) else []
     first = np.asarray(series[wanted[0].quantity]) if wanted else np.zeros((len(t), 0))
     N = first.shape[1]
     names = list(meta.get("joint_names") or [f"joint {i + 1}" for i in range(N)])
@@ -196,25 +295,51 @@ def figures(t, series, meta=None, figures=ALL, max_points=None) -> list:
     prismatic = np.array([ty == "prismatic" for ty in types], bool)
     idx = decimate_indices(len(t), max_points)
     title_subject = _plain(subject(meta))
-    return [_figure(spec, t[idx], np.asarray(series[spec.quantity], float)[idx],
-                    names, prismatic, title_subject) for spec in wanted]
+    figs = []
+    for spec in wanted:
+        data = np.asarray(series[spec.quantity], float)[idx]
+        desired = np.asarray(series["q_d"], float)[idx] if spec.draw == "tracking" else None
+        figs.append(_figure(spec, t[idx], data, names, prismatic, title_subject, desired))
+    return figs
 
 
-def _figure(spec, t, data, names, prismatic, title_subject):
+def _drawn(y, spec, prismatic_joint):
+    """Values as drawn: revolute angles in degrees, abs values on a log figure."""
+    y = np.asarray(y, float)
+    if not prismatic_joint and spec.angle:
+        y = np.degrees(y)
+    return np.abs(y) if spec.draw == "log" else y
+
+
+def _figure(spec, t, data, names, prismatic, title_subject, desired=None):
     fig = Figure(figsize=FIGSIZE, layout="constrained")
     fig.set_label(spec.stem)
     ax = fig.add_subplot()
     revolute_any, prismatic_any = (~prismatic).any(), prismatic.any()
     right = ax.twinx() if revolute_any and prismatic_any else ax
+    ys = [_drawn(data[:, i], spec, prismatic[i]) for i in range(data.shape[1])]
+    floors = {}                                   # log figure: axis -> (floor, unit)
+    if spec.draw == "log":
+        for axis, sel, unit in ((ax, ~prismatic, spec.unit),
+                                (right, prismatic, spec.prismatic_unit)):
+            if sel.any():
+                floors[axis] = (log_floor([ys[i] for i in np.flatnonzero(sel)]), unit)
+            axis.set_yscale("log")
     handles = []
-    for i in range(data.shape[1]):
-        y = data[:, i]
+    for i, y in enumerate(ys):
         on = right if prismatic[i] else ax
-        if not prismatic[i] and spec.angle:
-            y = np.degrees(y)
         colour, style = line_style(i)
-        (line,) = on.plot(t, y, color=colour, linestyle=style, linewidth=1.6,
+        if desired is not None:
+            (band,) = on.plot(t, _drawn(desired[:, i], spec, prismatic[i]), color=colour,
+                              linestyle="-", linewidth=BAND_WIDTH, alpha=BAND_ALPHA,
+                              solid_capstyle="butt", label=f"_{names[i]} q_d")
+            band.set_gid("q_d")
+        if spec.draw == "log":
+            y = np.maximum(y, floors[on][0])
+        (line,) = on.plot(t, y, color=colour, linestyle=style, linewidth=LINE_WIDTH,
                           label=_plain(names[i]))
+        if desired is not None:
+            line.set_gid("q")
         handles.append(line)
     ax.set_xlabel("time [s]")
     if revolute_any:
@@ -225,56 +350,88 @@ def _figure(spec, t, data, names, prismatic, title_subject):
     if len(t) > 1:
         ax.set_xlim(t[0], t[-1])
     ax.grid(True, color="0.85", linewidth=0.6)
+    if spec.draw == "log":
+        notes = []
+        for axis, (floor, unit) in floors.items():
+            low = np.concatenate([ys[i] for i in range(len(ys))
+                                  if (right if prismatic[i] else ax) is axis])
+            low = low[low < floor]
+            if low.size:
+                what = "|e| = 0" if not low.any() else f"|e| < {floor:.2g} {unit}"
+                notes.append(f"{what} drawn at {floor:.2g} {unit}")
+        if notes:
+            ax.text(0.995, 0.015, "; ".join(notes), transform=ax.transAxes, ha="right",
+                    va="bottom", fontsize="x-small", color="0.3", zorder=5,
+                    bbox={"facecolor": "white", "edgecolor": "none", "alpha": 0.8, "pad": 1.5})
     title = f"Fig. {spec.number}: {spec.title}"
-    ax.set_title(f"{title} \u2014 {title_subject}" if title_subject else title)
+    if title_subject:       # a long title goes on two lines, clear of the legend
+        sep = "\n" if len(title) + len(title_subject) > TITLE_CHARS else " \u2014 "
+        title = f"{title}{sep}{title_subject}"
+    ax.set_title(title)
     fig.legend(handles, [h.get_label() for h in handles], loc="outside right upper",
                ncols=max(1, math.ceil(len(handles) / 16)), fontsize="small",
                handlelength=3.0, title="joint" if len(handles) == 1 else "joints")
+    if desired is not None:
+        from matplotlib.lines import Line2D
+        key = [Line2D([], [], color="0.4", linewidth=BAND_WIDTH, alpha=BAND_ALPHA,
+                      solid_capstyle="butt"),
+               Line2D([], [], color="0.4", linewidth=LINE_WIDTH)]
+        fig.legend(key, ["$q_d$ desired", "$q$ simulated"], loc="outside right lower",
+                   fontsize="small", handlelength=3.0)
     return fig
 
 
-def plot_result(result, robot, traj=None, out="plots", fmt=None, which=ALL,
-                max_points=None) -> list:
-    """Draw and save the figures of a FeedforwardResult (robot and trajectory name the
-    title and joints); `save` rules for `out` and fmt.  Returns the paths written."""
-    series = {q: getattr(result, q) for q in QUANTITIES}
-    return save(figures(result.t, series, meta_for(robot, traj), which, max_points), out, fmt)
+def plot_result(result, robot, traj=None, out="plots", fmt=None, which=None,
+                max_points=None, mode=None) -> list:
+    """Draw and save the figures of a FeedforwardResult, or of a TrackResult (mode
+    'closed loop' | 'open loop' for the titles), robot and trajectory naming the title and
+    joints; `save` rules for `out` and fmt.  Returns the paths written."""
+    kind = "track" if hasattr(result, "q_d") else "feedforward"
+    series = {q: getattr(result, q) for q in quantities(kind)}
+    meta = meta_for(robot, traj, kind, mode)
+    return save(figures(result.t, series, meta, which, max_points), out, fmt)
 
 
 # ---- reading a result file -----------------------------------------------------------
 
 def load(path, robot=None):
     """(t, series, meta) of an ejnea result file (CSV or MCAP) for `figures`, checked to
-    hold every plotted quantity; raises OutputError (one line naming the file) otherwise.
+    hold every plotted quantity of its kind; raises OutputError (one line naming the file)
+    otherwise.
 
-    meta has robot, trajectory, joint_names, joint_types and file.  MCAP results carry
-    them in their 'ejnea' metadata record.  A CSV has none: its stem names it, and a stem
-    `<robot>__<trajectory>` (the batch naming) gives both names; joints are 'joint i',
-    revolute.  A `robot` (a Robot, e.g. from load_robot) supplies joint names and types
-    (and the robot name if the file has none); its joint count must match."""
+    meta has kind ('feedforward' | 'track'), robot, trajectory, joint_names, joint_types
+    and file; a tracking result's MCAP also mode ('closed loop' | 'open loop').  MCAP
+    results carry them in their 'ejnea' metadata record.  A CSV has none: it is a tracking
+    result when it has q_d columns, its stem names it, and a stem `<robot>__<trajectory>`
+    (the batch naming) gives both names; joints are 'joint i', revolute.  A `robot` (a
+    Robot, e.g. from load_robot) supplies joint names and types (and the robot name if the
+    file has none); its joint count must match."""
     path = Path(path)
     if path.suffix.lower() not in (".csv", ".mcap"):
         raise OutputError(f"{path}: not an ejnea result file (expected a .csv or .mcap "
-                          "result of 'ejnea feedforward')")
+                          "result of 'ejnea feedforward', 'ejnea track' or 'ejnea simulate')")
     if path.suffix.lower() == ".csv" and path.is_file() and _header_only(path):
         raise OutputError(f"{path}: not an ejnea result file (no samples)")
     with warnings.catch_warnings():          # e.g. numpy's 'no data': the error says it
         warnings.simplefilter("ignore")
         t, series, meta = read_result(path)
-    if meta.get("kind") == "track" or "q_d" in series:
-        raise OutputError(f"{path}: a tracking result (of 'ejnea track' or 'ejnea simulate'), "
-                          "not a feedforward result")
-    missing = [q for q in QUANTITIES if q not in series]
+    kind = "track" if meta.get("kind") == "track" or "q_d" in series else "feedforward"
+    needed = quantities(kind)
+    missing = [q for q in needed if q not in series]
+    if missing and kind == "track":
+        raise OutputError(f"{path}: a tracking result without {', '.join(missing)} (expected "
+                          f"{', '.join(needed)} of 'ejnea track' or 'ejnea simulate')")
     if missing:
         raise OutputError(f"{path}: not an ejnea result file (no {', '.join(missing)})")
     t = np.asarray(t, float)
     if t.ndim != 1 or len(t) == 0:
         raise OutputError(f"{path}: not an ejnea result file (no samples)")
-    shapes = {np.shape(series[q]) for q in QUANTITIES}
+    shapes = {np.shape(series[q]) for q in needed}
     if len(shapes) != 1 or len(next(iter(shapes))) != 2 or next(iter(shapes))[0] != len(t):
         raise OutputError(f"{path}: not an ejnea result file (quantities of different sizes)")
     N = next(iter(shapes))[1]
     meta = dict(meta)
+    meta["kind"] = kind
     if not meta.get("robot") and not meta.get("trajectory"):
         r, sep, tr = path.stem.partition("__")
         meta["robot"], meta["trajectory"] = (r, tr) if sep else (path.stem, "")
@@ -293,7 +450,7 @@ def load(path, robot=None):
         meta.update({k: v for k, v in meta_for(robot).items()
                      if k in ("joint_names", "joint_types")})
     meta["file"] = str(path)
-    return t, {q: np.asarray(series[q], float) for q in QUANTITIES}, meta
+    return t, {q: np.asarray(series[q], float) for q in needed}, meta
 
 
 def _header_only(path) -> bool:

@@ -476,3 +476,258 @@ def test_save_is_atomic_and_renders_before_writing(tmp_path, lwr_figs):
     with pytest.raises(ejnea_cli.outputs.OutputError):
         plot.save(figs, tmp_path / "two.png")
     assert not (tmp_path / "two.png").exists()
+
+
+# ---- tracking results: `ejnea track` (closed loop) and `ejnea simulate` (open loop) --------
+
+TRACK_STEMS = ["fig1_tracking_error", "fig2_tracking_error_log", "fig3_motor_torques",
+               "fig4_link_positions"]
+TRACK_ARGS = ["--initial-error", "0.01", "--max-step", "5e-4"]
+
+
+def file_data(path):
+    """(t, {quantity: (T, N)}) read straight from a tracking CSV or MCAP, without ejnea."""
+    path = Path(path)
+    if path.suffix == ".csv":
+        header = path.read_text().splitlines()[0].split(",")
+        data = np.loadtxt(path, delimiter=",", skiprows=1)
+        cols = {}
+        for j, name in enumerate(header[1:], start=1):
+            cols.setdefault(name.rpartition("_")[0], []).append(j)
+        return data[:, 0], {q: data[:, j] for q, j in cols.items()}
+    import json
+    from mcap.reader import make_reader
+    with open(path, "rb") as f:
+        rows = [json.loads(m.data) for _, _, m in
+                make_reader(f).iter_messages(topics=["/ejnea/track"])]
+    return (np.array([r["t"] for r in rows]),
+            {q: np.array([r[q] for r in rows]) for q in rows[0] if q != "t"})
+
+
+def joint_legend_labels(fig):
+    """The joint legend (the first; fig4_link_positions adds a q_d / q key)."""
+    return [t.get_text() for t in fig.legends[0].get_texts()]
+
+
+@pytest.fixture(scope="module")
+def tracked(tmp_path_factory):
+    d = tmp_path_factory.mktemp("track")
+    files = SimpleNamespace(csv=d / "planar-2r__planar-2r-waypoints.csv", mcap=d / "closed.mcap",
+                            open=d / "open.mcap")
+    for out in (files.csv, files.mcap):
+        r = run("track", PLANAR, PLANAR_TRAJ, "-o", out, *TRACK_ARGS)
+        assert r.exit_code == 0, r.output
+    r = run("simulate", PLANAR, PLANAR_TRAJ, "-o", files.open, "--max-step", "5e-4")
+    assert r.exit_code == 0, r.output
+    return files
+
+
+def test_tracking_figure_table():
+    assert [f.stem for f in plot.TRACK_FIGURES] == TRACK_STEMS
+    assert plot.TRACK_ALL == (1, 2, 3, 4) and plot.ALL == (1, 2, 3, 4, 5)
+    assert plot.select("track") == (1, 2, 3, 4) and plot.select("track", (4, 1, 4)) == (1, 4)
+    with pytest.raises(ejnea_cli.outputs.OutputError, match=r"^r\.csv: a tracking result "
+                       r"has figures 1-4 .*, not 5$"):
+        plot.select("track", (5,), "r.csv")
+    with pytest.raises(ValueError):
+        plot.select("feedforward", (6,))
+    assert plot.kind_of({"kind": "track"}) == "track"
+    assert plot.kind_of({}, {"q_d": 0}) == "track" and plot.kind_of({}, {"q": 0}) == "feedforward"
+
+
+@pytest.mark.parametrize("which", ["csv", "mcap"])
+def test_tracking_figures_draw_the_file_data(tracked, which):
+    path = getattr(tracked, which)
+    t_file, data = file_data(path)
+    t, series, meta = plot.load(path)
+    assert meta["kind"] == "track"
+    assert meta.get("mode") == ("closed loop" if which == "mcap" else None)
+    figs = plot.figures(t, series, meta)
+    assert [f.get_label() for f in figs] == TRACK_STEMS
+    names = ["shoulder", "elbow"] if which == "mcap" else ["joint 1", "joint 2"]
+    for k, fig in enumerate(figs, start=1):
+        (ax,) = fig.axes                                              # both joints revolute
+        title = ax.get_title()
+        assert f"Fig. {k}:" in title and "planar-2r" in title and "planar-2r-waypoints" in title
+        assert ("closed loop" in title) == (which == "mcap") and "open loop" not in title
+        assert ax.get_xlabel() == "time [s]"
+        assert joint_legend_labels(fig) == names
+        assert fig.legends[0].get_title().get_text() == "joints"
+        q_lines = [ln for ln in ax.get_lines() if ln.get_gid() != "q_d"]
+        assert len(q_lines) == 2
+        for i, line in enumerate(q_lines):
+            np.testing.assert_array_equal(line.get_xdata(), t_file)
+            hue, style = SEED[i]
+            assert same_color(line.get_color(), HUE[hue]) and line.get_linestyle() == style
+    e_deg = np.degrees(data["e"])
+    # fig 1: e in degrees, as in the file
+    (ax,) = figs[0].axes
+    assert "e = q_d - q" in ax.get_ylabel() and "[deg]" in ax.get_ylabel()
+    assert ax.get_yscale() == "linear"
+    for i, line in enumerate(ax.get_lines()):
+        np.testing.assert_array_equal(line.get_ydata(), e_deg[:, i])
+    assert ax.get_lines()[0].get_ydata()[0] == pytest.approx(-np.degrees(0.01))   # the offset
+    # fig 2: |e| on a log axis, positive; nothing clipped in the closed loop, so no note
+    (ax,) = figs[1].axes
+    assert ax.get_yscale() == "log" and "|e|" in ax.get_ylabel() and "[deg]" in ax.get_ylabel()
+    assert np.all(np.abs(e_deg) > 0) and not ax.texts
+    floor = plot.log_floor(np.abs(e_deg))
+    for i, line in enumerate(ax.get_lines()):
+        y = line.get_ydata()
+        assert np.all(y > 0)
+        np.testing.assert_array_equal(y, np.maximum(np.abs(e_deg[:, i]), floor))
+    # fig 3: tau in N m, raw
+    (ax,) = figs[2].axes
+    assert "tau" in ax.get_ylabel() and "[N m]" in ax.get_ylabel()
+    for i, line in enumerate(ax.get_lines()):
+        np.testing.assert_array_equal(line.get_ydata(), data["tau"][:, i])
+    # fig 4: per joint, the q_d band and then q on top, the same colour
+    (ax,) = figs[3].axes
+    lines = ax.get_lines()
+    assert [ln.get_gid() for ln in lines] == ["q_d", "q", "q_d", "q"]
+    assert "[deg]" in ax.get_ylabel()
+    for i in range(2):
+        band, line = lines[2 * i], lines[2 * i + 1]
+        np.testing.assert_array_equal(band.get_ydata(), np.degrees(data["q_d"][:, i]))
+        np.testing.assert_array_equal(line.get_ydata(), np.degrees(data["q"][:, i]))
+        assert same_color(band.get_color(), line.get_color())
+        assert band.get_linestyle() == "-" and band.get_linewidth() > 2 * line.get_linewidth()
+        assert band.get_alpha() < 1 and line.get_alpha() in (None, 1)
+        assert band.get_zorder() <= line.get_zorder()
+    np.testing.assert_allclose([ln.get_ydata()[0] for ln in lines[::2]], [-90, 0], atol=1e-9)
+    np.testing.assert_allclose([ln.get_ydata()[-1] for ln in lines[::2]], [0, 0], atol=1e-9)
+    joints, key = figs[3].legends
+    assert [t.get_text() for t in joints.get_texts()] == names        # bands not in it
+    assert [t.get_text() for t in key.get_texts()] == ["$q_d$ desired", "$q$ simulated"]
+
+
+def test_open_loop_zeros_are_clipped_to_the_floor(tracked):
+    t_file, data = file_data(tracked.open)
+    e_deg = np.abs(np.degrees(data["e"]))
+    assert np.all(e_deg[0] == 0)                      # the exact initial state: e(t_0) = 0
+    t, series, meta = plot.load(tracked.open)
+    assert meta["mode"] == "open loop"
+    fig = plot.figures(t, series, meta, (2,))[0]
+    (ax,) = fig.axes
+    assert "open loop" in ax.get_title() and ax.get_yscale() == "log"
+    floor = e_deg[e_deg > 0].min()                    # the smallest positive |e|
+    assert plot.log_floor(e_deg) == floor
+    for i, line in enumerate(ax.get_lines()):
+        y = line.get_ydata()
+        assert np.all(y > 0) and y[0] == floor
+        np.testing.assert_array_equal(y[1:], np.maximum(e_deg[1:, i], floor))
+    (note,) = ax.texts
+    assert note.get_text() == f"|e| = 0 drawn at {floor:.2g} deg"
+    lo, hi = ax.get_ylim()
+    assert lo <= floor and hi >= e_deg.max()          # the floor is inside the axes
+
+
+def test_log_floor_rules():
+    assert plot.log_floor([0.0, 0.0]) == 1e-16                     # nothing positive
+    assert plot.log_floor([[0.0, 1e-3], [2.0, 0.5]]) == 1e-3       # smallest positive
+    assert plot.log_floor([1e-40, 1.0]) == 1e-16                   # at least 1e-16 x largest
+    assert plot.log_floor([-3e-5, 2.0]) == 3e-5                    # magnitudes
+    series = {q: np.zeros((4, 2)) for q in plot.TRACK_QUANTITIES}
+    fig = plot.figures(np.arange(4.0), series, {"kind": "track"}, (2,))[0]
+    (ax,) = fig.axes
+    assert ax.get_yscale() == "log"
+    for line in ax.get_lines():
+        np.testing.assert_array_equal(line.get_ydata(), np.full(4, 1e-16))
+    assert ax.texts[0].get_text() == "|e| = 0 drawn at 1e-16 deg"
+
+
+def test_tracking_with_a_prismatic_joint_uses_two_axes_with_their_own_floors():
+    from ejnea_cli.control import Gains, run as simulate_run
+    spec, traj_spec = rpr_spec()
+    robot, traj = ejnea_cli.load_robot(spec), ejnea_cli.load_trajectory(traj_spec)
+    res = simulate_run(robot, traj, Gains.from_poles(20.0, robot.N), 0.01, max_step=5e-4)
+    series = {q: getattr(res, q) for q in plot.TRACK_QUANTITIES}
+    series["e"] = series["e"].copy()
+    series["e"][0] = 0.0                                  # zeros on both axes
+    meta = plot.meta_for(robot, traj, "track", "closed loop")
+    figs = plot.figures(res.t, series, meta)
+    assert [f.get_label() for f in figs] == TRACK_STEMS
+    for k, fig in enumerate(figs, start=1):
+        left, right = fig.axes
+        assert "closed loop" in left.get_title() and "planar-rpr" in left.get_title()
+        assert ("[N m]" if k == 3 else "[deg]") in left.get_ylabel()
+        assert ("[N]" if k == 3 else "[m]") in right.get_ylabel()
+        assert "prismatic" in right.get_ylabel()
+        assert joint_legend_labels(fig) == ["shoulder", "slider", "elbow"]
+    left, right = figs[1].axes
+    assert left.get_yscale() == right.get_yscale() == "log"
+    rev = np.abs(np.degrees(series["e"][:, [0, 2]]))
+    pri = np.abs(series["e"][:, 1])                      # m, not converted
+    f_rev, f_pri = plot.log_floor(rev), plot.log_floor(pri)
+    assert f_rev != f_pri
+    np.testing.assert_array_equal(left.get_lines()[0].get_ydata(), np.maximum(rev[:, 0], f_rev))
+    np.testing.assert_array_equal(left.get_lines()[1].get_ydata(), np.maximum(rev[:, 1], f_rev))
+    np.testing.assert_array_equal(right.get_lines()[0].get_ydata(), np.maximum(pri, f_pri))
+    assert left.texts[0].get_text() == (f"|e| = 0 drawn at {f_rev:.2g} deg; "
+                                        f"|e| = 0 drawn at {f_pri:.2g} m")
+    left, right = figs[3].axes                            # q over q_d, slider in m
+    assert [ln.get_gid() for ln in right.get_lines()] == ["q_d", "q"]
+    np.testing.assert_array_equal(right.get_lines()[0].get_ydata(), res.q_d[:, 1])
+    np.testing.assert_array_equal(right.get_lines()[1].get_ydata(), res.q[:, 1])
+    assert right.get_lines()[1].get_ydata()[0] == pytest.approx(0.11)   # 0.1 m + 0.01
+
+
+def test_plot_result_of_a_track_result(tmp_path):
+    from ejnea_cli.control import run as simulate_run
+    robot, traj = ejnea_cli.load_robot(PLANAR), ejnea_cli.load_trajectory(PLANAR_TRAJ)
+    res = simulate_run(robot, traj, None, max_step=5e-4)
+    written = plot.plot_result(res, robot, traj, tmp_path / "figs", mode="open loop")
+    assert [p.name for p in written] == [f"{s}.png" for s in TRACK_STEMS]
+    assert all(p.read_bytes().startswith(PNG) for p in written)
+
+
+def test_cli_plots_tracking_results(tracked, tmp_path):
+    out = tmp_path / "figs"
+    r = run("plot", tracked.csv, "-o", out)
+    assert r.exit_code == 0, r.output
+    assert r.stdout.startswith(f"wrote 4 figures to {out}: fig1_tracking_error.png")
+    assert sorted(p.name for p in out.iterdir()) == sorted(f"{s}.png" for s in TRACK_STEMS)
+    for s in TRACK_STEMS:
+        data = (out / f"{s}.png").read_bytes()
+        assert data.startswith(PNG)
+        assert (int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")) == \
+            (1200, 675)
+    pdf = tmp_path / "track.pdf"
+    r = run("plot", tracked.mcap, "-o", pdf)
+    assert r.exit_code == 0, r.output
+    assert pdf_pages(pdf.read_bytes()) == 4
+    r = run("plot", tracked.open, "--figure", "2", "-o", tmp_path / "log.png")
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "log.png").read_bytes().startswith(PNG)
+    r = run("plot", tracked.mcap, "--figure", "4", "--figure", "1", "--format", "svg",
+            "-o", tmp_path / "two")
+    assert r.exit_code == 0, r.output
+    assert sorted(p.name for p in (tmp_path / "two").iterdir()) == \
+        ["fig1_tracking_error.svg", "fig4_link_positions.svg"]
+    # with --robot a tracking CSV gets joint names
+    t, series, meta = plot.load(tracked.csv, ejnea_cli.load_robot(PLANAR))
+    assert meta["kind"] == "track"
+    assert legend_labels(plot.figures(t, series, meta, (1,))[0]) == ["shoulder", "elbow"]
+
+
+@pytest.mark.parametrize("target", ["figs", "one.png", "keep.pdf"])
+def test_figure_out_of_range_for_a_tracking_result_is_one_line(tracked, tmp_path, target):
+    pdf = tmp_path / "keep.pdf"
+    pdf.write_bytes(b"%PDF- an earlier file")
+    r = run("plot", tracked.mcap, "--figure", "5", "-o", tmp_path / target)
+    assert r.exit_code == 1, r.output
+    assert r.stdout == "" and len(r.stderr.splitlines()) == 1
+    assert r.stderr.startswith(f"error: {tracked.mcap}: a tracking result has figures 1-4")
+    assert r.stderr.rstrip().endswith("not 5")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.pdf"]
+    assert pdf.read_bytes() == b"%PDF- an earlier file"
+    # a feedforward result still has figure 5 (checked above); 6 is a usage error for both
+    r = run("plot", tracked.mcap, "--figure", "6", "-o", tmp_path / "figs")
+    assert r.exit_code == 2
+
+
+def test_incomplete_tracking_result_names_what_is_missing(tmp_path):
+    bad = tmp_path / "partial.csv"
+    bad.write_text("t,q_d_1,q_1,e_1\n0,1,1,0\n")
+    with pytest.raises(ejnea_cli.outputs.OutputError, match="a tracking result without tau"):
+        plot.load(bad)

@@ -1,0 +1,187 @@
+"""Speed of ejnea on this machine: throughput, latency, scaling, whole commands, long runs.
+
+    pip install ".[bench]" && python benchmarks/bench.py [--quick]
+
+Every figure is a median over repeats.  Pinocchio (the `pin` package, a benchmark-only
+extra) computes the rigid RNEA of the same LWR model side by side, as the reference for
+"compiled rigid dynamics"; its torque is also checked against ours (tau_e).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
+
+import ejnea_cli as ej                                        # noqa: E402
+from ejnea_cli.control import FeedbackLinearization, Gains, crba  # noqa: E402
+
+LWR = ROOT / "robots" / "kuka_lwr.yaml"
+LWR_TRAJ = ROOT / "trajectories" / "lwr_rest_to_rest.yaml"
+
+
+def median_time(fn, repeats=30, inner=1):
+    fn()
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(inner):
+            fn()
+        ts.append((time.perf_counter() - t0) / inner)
+    return statistics.median(ts)
+
+
+def pinocchio_model(robot):
+    """The same chain for Pinocchio: joint frames, z-axis joints, body inertias."""
+    import pinocchio as pin
+    model = pin.Model()
+    parent = 0
+    for i in range(robot.N):
+        jm = pin.JointModelPZ() if robot.prismatic[i] else pin.JointModelRZ()
+        parent = model.addJoint(parent, jm, pin.SE3(robot.R_tree[i], robot.p_tree[i]),
+                                robot.joint_names[i])
+        model.appendBodyToJoint(parent, pin.Inertia(robot.mass[i], robot.com[i],
+                                                    robot.inertia[i]), pin.SE3.Identity())
+    model.gravity.linear = robot.gravity
+    return model
+
+
+def throughput(robot, T=4001):
+    rng = np.random.default_rng(0)
+    qs = rng.uniform(-1.5, 1.5, (5, T, robot.N))
+    t_ej = median_time(lambda: ej.ejnea(robot, *qs), 20) / T
+    out = {"ejnea (batched, T=4001)": t_ej}
+    try:
+        import pinocchio as pin
+    except ImportError:
+        print("  (pinocchio not installed: pip install pin)")
+        return out
+    model = pinocchio_model(robot)
+    data = model.createData()
+    q, v, a = (np.ascontiguousarray(x) for x in qs[:3])
+
+    def loop():
+        for k in range(T):
+            pin.rnea(model, data, q[k], v[k], a[k])
+    out["pinocchio rnea, Python loop"] = median_time(loop, 10) / T
+    tau = np.empty((robot.N, T))
+    qT, vT, aT = (np.asfortranarray(x.T) for x in (q, v, a))
+    threads = os.cpu_count() or 1
+    pool = pin.ModelPool(model, threads)
+    out[f"pinocchio rneaInParallel ({threads} threads)"] = median_time(
+        lambda: pin.rneaInParallel(threads, pool, qT, vT, aT, tau), 20) / T
+    ref = np.array([pin.rnea(model, data, q[k], v[k], a[k]).copy() for k in range(50)])
+    err = np.abs(ej.ejnea2(robot, q[:50], v[:50], a[:50]) - ref).max() / np.abs(ref).max()
+    print(f"  check: tau_e vs pinocchio rnea, max relative difference {err:.1e}")
+    return out
+
+
+def latency(robot):
+    rng = np.random.default_rng(1)
+    N = robot.N
+    one = [rng.uniform(-1, 1, N) for _ in range(5)]
+    t_one = median_time(lambda: ej.ejnea(robot, *one), 200, 20)
+    fl = FeedbackLinearization(robot, Gains.from_poles(20.0, N))
+    tau_e, dtau_e, _ = ej.elastic_torques(robot, *one)
+    desired = np.array(one)
+    t_ctl = median_time(lambda: fl.torque(0.0, one[0], one[1], tau_e, dtau_e, desired), 200, 20)
+    return {"ejnea, one sample (N,)": t_one,
+            "control step (CRBA + LDL^T + EJNEA2* + EJNEA3* + EJNEA)": t_ctl}
+
+
+def scaling():
+    from conftest import random_robot
+    rng = np.random.default_rng(2)
+    rows = []
+    for N in (7, 14, 28, 56, 112):
+        robot = random_robot(rng, N)
+        T = 2000
+        qs = rng.uniform(-1, 1, (5, T, N))
+        per_sample = median_time(lambda: ej.ejnea(robot, *qs), 10) / T
+        fl = FeedbackLinearization(robot, Gains.from_poles(20.0, N))
+        one = qs[:, 0]
+        tau_e, dtau_e, _ = ej.elastic_torques(robot, *one)
+        step = median_time(lambda: fl.torque(0.0, one[0], one[1], tau_e, dtau_e, one), 50, 5)
+        rows.append((N, per_sample, step))
+    return rows
+
+
+def command_times():
+    exe = Path(sys.executable).with_name("ejnea")
+    with tempfile.TemporaryDirectory() as d:
+        ff = [str(exe), "feedforward", str(LWR), str(LWR_TRAJ), "-o", str(Path(d) / "o.csv")]
+        t_ff = median_time(lambda: subprocess.run(ff, check=True, capture_output=True), 7)
+    t_help = median_time(lambda: subprocess.run([str(exe), "--help"], check=True,
+                                                capture_output=True), 7)
+    return {"ejnea feedforward (bundled LWR, wall)": t_ff, "ejnea --help (wall)": t_help}
+
+
+def long_runs():
+    """1 h at 1 kHz (3.6 million samples, 7 joints) to CSV and MCAP, in a child process."""
+    rows = []
+    with tempfile.TemporaryDirectory() as d:
+        traj = Path(d) / "hour.yaml"
+        traj.write_text("unit: deg\nduration: 3600\nsample_time: 0.001\n"
+                        "start: [-100, -90, 110, -100, -90, 90, -110]\n"
+                        "goal: [100, 90, -100, 80, 100, -80, 105]\n")
+        exe = Path(sys.executable).with_name("ejnea")
+        engine = median_time(lambda: ej.feedforward(ej.load_robot(LWR), ej.load_trajectory(
+            {"unit": "deg", "duration": 36, "sample_time": 0.001,
+             "start": [0] * 7, "goal": [90] * 7})), 3) * 100
+        for fmt in ("csv", "mcap"):
+            out = Path(d) / f"hour.{fmt}"
+            t0 = time.perf_counter()
+            p = subprocess.run(["/usr/bin/time", "-f", "%M", str(exe), "feedforward", str(LWR),
+                                str(traj), "-o", str(out)], capture_output=True, text=True)
+            wall = time.perf_counter() - t0
+            peak_mb = int(p.stderr.strip().splitlines()[-1]) / 1024
+            rows.append((fmt, wall, peak_mb, out.stat().st_size / 1e6))
+            out.unlink()
+    return engine, rows
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="skip the 1-hour runs")
+    args = ap.parse_args()
+    import numba
+    print(f"ejnea {ej.__version__} benchmark: {os.cpu_count()} cores, numba "
+          f"{numba.__version__}, {numba.config.NUMBA_NUM_THREADS} threads, "
+          f"{time.strftime('%Y-%m-%d')}")
+    robot = ej.load_robot(LWR)
+    print("\nThroughput, LWR (N = 7), us per sample:")
+    for k, v in throughput(robot).items():
+        print(f"  {k:55s} {v * 1e6:8.3f}")
+    print("\nLatency, LWR, us per call:")
+    for k, v in latency(robot).items():
+        print(f"  {k:55s} {v * 1e6:8.2f}")
+    print("\nScaling, random revolute chains:")
+    print("     N   ejnea us/sample  per-joint ns   control step us")
+    rows = scaling()
+    for N, ps, st in rows:
+        print(f"  {N:4d}   {ps * 1e6:14.3f}  {ps * 1e9 / N:12.1f}   {st * 1e6:15.1f}")
+    base = rows[0]
+    print(f"  per-sample cost N=112 / N=7: {rows[-1][1] / base[1]:.2f} (ideal 16)")
+    print(f"  control step N=112 / N=7: {rows[-1][2] / base[2]:.1f} (O(N^3) bound 4096)")
+    print("\nWhole commands, s:")
+    for k, v in command_times().items():
+        print(f"  {k:55s} {v:8.3f}")
+    if not args.quick:
+        engine, rows = long_runs()
+        print(f"\nLong runs: 1 h at 1 kHz = 3.6e6 samples x 7 joints (engine alone ~{engine:.1f} s):")
+        for fmt, wall, peak, size in rows:
+            print(f"  {fmt:5s} {wall:8.1f} s wall, peak memory {peak:7.0f} MB, file {size:8.0f} MB")
+
+
+if __name__ == "__main__":
+    main()
