@@ -245,6 +245,9 @@ def inertia_matrix(node: Node, key) -> np.ndarray:
 
 
 def robot_from_mapping(data, source, base_dir=None) -> Robot:
+    if isinstance(data, dict) and ("urdf" in data or (
+            "joints" not in data and any(k in data for k in URDF_ONLY_FIELDS))):
+        return urdf_robot_from_mapping(data, source, base_dir)
     top = Node(data, source)
     top.check_keys(ROBOT_FIELDS, required=("joints",))
     name = top.string("name") if "name" in data else Path(source).stem
@@ -279,6 +282,108 @@ def robot_from_mapping(data, source, base_dir=None) -> Robot:
                     cols["theta"], cols["mass"], cols["com"], cols["inertia"], cols["B"],
                     cols["K"], gravity)
     return robot.replace(source={"file": source})
+
+
+URDF_ROBOT_FIELDS = ("name", "urdf", "base_link", "tip_link", "gravity", "drives")
+URDF_ONLY_FIELDS = ("urdf", "base_link", "tip_link", "drives")
+DEFAULT_DRIVE = "default"
+
+
+def urdf_robot_from_mapping(data, source, base_dir=None) -> Robot:
+    """A robot spec naming a URDF: the serial chain base_link -> tip_link (see `urdf.py`),
+    with a drive (B, K) per chain joint from `drives` (by URDF joint name; `default` for
+    the rest, field by field).  `urdf` is relative to base_dir (the spec's directory; the
+    working directory for a mapping)."""
+    from . import urdf as urdf_mod
+
+    top = Node(data, source)
+    if "joints" in data:
+        raise top.error("joints", "not allowed beside 'urdf' (a robot is given either by DH "
+                                  "joints or by a URDF)")
+    top.check_keys(URDF_ROBOT_FIELDS, required=URDF_ONLY_FIELDS)
+    name = top.string("name") if "name" in data else None
+    gravity = top.vector("gravity", 3) if "gravity" in data else np.array(DEFAULT_GRAVITY)
+    rel = top.string("urdf")
+    base_link, tip_link = top.string("base_link"), top.string("tip_link")
+    entries = _drive_entries(top)
+    base = Path.cwd() if base_dir is None else Path(base_dir)
+    path = base / rel
+    shown = str(path)
+    try:
+        model = urdf_mod.read_urdf(path, shown)
+    except IsADirectoryError:
+        raise top.error("urdf", f"{shown} is a directory, not a URDF file") from None
+    except FileNotFoundError:
+        raise top.error("urdf", f"no such file: {shown}") from None
+    except OSError as e:
+        raise top.error("urdf", f"cannot read {shown}: {e.strerror or e}") from None
+    except ValueError as e:  # e.g. an embedded NUL in the path
+        if isinstance(e, SpecError):
+            raise
+        raise top.error("urdf", f"cannot read {shown!r}: {e}") from None
+    try:
+        chain = model.chain(base_link, tip_link)
+    except urdf_mod.ChainError as e:
+        raise top.error(e.field, e.message) from None
+    B, K = _chain_drives(top, entries, chain, model)
+    if name is None:
+        name = model.name if model.name and model.name.isprintable() else Path(source).stem
+    return chain.robot(name, B, K, gravity, source={"file": source, "urdf": shown})
+
+
+def _drive_entries(top: Node) -> dict:
+    """{key: {"inertia": B, "stiffness": K}} (either may be missing) from `drives`."""
+    drives = top.child("drives")
+    if not isinstance(drives.data, dict):
+        raise top.error("drives", f"expected a mapping (URDF joint name or '{DEFAULT_DRIVE}' -> "
+                                  f"{{inertia, stiffness}}), got {_kind(drives.data)}")
+    if not drives.data:
+        raise top.error("drives", "must not be empty")
+    entries = {}
+    for key in drives.data:
+        if not isinstance(key, str):
+            raise drives.error(str(key), f"expected a joint name, got {_kind(key)}")
+        entry = drives.child(key)
+        entry.check_keys(DRIVE_FIELDS)
+        entries[key] = {f: entry.number(f, positive=True) for f in DRIVE_FIELDS if f in entry.data}
+    return entries
+
+
+def _chain_drives(top: Node, entries: dict, chain, model):
+    names = chain.joint_names
+    listed = ", ".join(names)
+    for key in entries:
+        if key == DEFAULT_DRIVE or key in names:
+            continue
+        j = model.joints.get(key)
+        if j is None:
+            close = difflib.get_close_matches(key, names, n=1)
+            why = f"no joint {key!r} in {model.path}" + (f"; did you mean '{close[0]}'?"
+                                                         if close else "")
+        elif j.type == "fixed":
+            why = f"joint {key!r} is fixed: it has no drive"
+        else:
+            why = f"joint {key!r} is not on the chain {chain.base_link} -> {chain.tip_link}"
+        raise top.error(f"drives.{key}", f"{why} (chain joints: {listed})")
+    default = entries.get(DEFAULT_DRIVE, {})
+    B, K = [], []
+    for jname in names:
+        own = entries.get(jname, {})
+        for f, out in (("inertia", B), ("stiffness", K)):
+            if f in own:
+                out.append(own[f])
+            elif f in default:
+                out.append(default[f])
+            elif jname in entries:
+                raise top.error(f"drives.{jname}.{f}", "missing required field (and no "
+                                                       f"drives.{DEFAULT_DRIVE}.{f})")
+            elif DEFAULT_DRIVE in entries:
+                raise top.error(f"drives.{DEFAULT_DRIVE}.{f}",
+                                f"missing required field (chain joint {jname!r} has no entry)")
+            else:
+                raise top.error("drives", f"no drive for chain joint {jname!r} and no "
+                                          f"'{DEFAULT_DRIVE}' (chain joints: {listed})")
+    return np.array(B), np.array(K)
 
 
 def load_robot(path_or_mapping) -> Robot:
@@ -366,7 +471,7 @@ def check_pair(robot: Robot, traj: Trajectory):
 def load_any(path):
     """A robot or a trajectory, told apart by their fields (for `ejnea validate`)."""
     data, source, base = read_yaml(path, "spec")
-    if "joints" in data:
+    if "joints" in data or any(k in data for k in URDF_ONLY_FIELDS):
         return robot_from_mapping(data, source, base)
     if any(k in data for k in ("waypoints", "start", "goal", "duration")):
         return trajectory_from_mapping(data, source)
