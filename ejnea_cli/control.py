@@ -25,14 +25,17 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from .engine import _tau_e_kernel
+from .engine import (_deflection, _motor, _spring, _tau_e_kernel, spring_torque,
+                     tip_wrench_in_last_joint)
 from .model import PRISMATIC, Robot
 
 
-def model_tuple(robot: Robot):
-    """The model's constant arrays, as compiled code takes them."""
+def model_tuple(robot: Robot, tip_wrench=None):
+    """The model's constant arrays, as compiled code takes them, and the constant wrench
+    the tip exerts on the environment (in joint frame N, see `engine`)."""
     return (robot.joint_type, robot.R_tree, robot.p_tree, robot.mass, robot.com, robot.inertia,
-            robot.gravity, robot.B, robot.K)
+            robot.gravity, robot.B, robot.K, robot.F, robot.spring,
+            tip_wrench_in_last_joint(robot, tip_wrench))
 
 
 # ---- CRBA ------------------------------------------------------------------------------
@@ -188,15 +191,15 @@ def ldl_solve(L, D, b):
 @njit(cache=True)
 def _tau_e_one(model, cols, P, out):
     """tau_e derivatives 0..P at one sample; cols: (N, P+3) = q, q', ... ."""
-    jtype, R_tree, p_tree, mass, com, inertia, gravity, B, K = model
-    _tau_e_kernel(jtype, R_tree, p_tree, mass, com, inertia, gravity, np.zeros(6),
+    jtype, R_tree, p_tree, mass, com, inertia, gravity, B, K, Fv, ks, wrench = model
+    _tau_e_kernel(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench,
                   cols.reshape((1,) + cols.shape), P, out.reshape((1,) + out.shape))
 
 
 @njit(cache=True)
 def _link_acc_jerk(model, q, dq, tau_e, dtau_e, ddq, d3q):
     """(14)-(15): q'' and q''' from q, q', tau_e, tau_e' (CRBA, LDL^T, EJNEA_2^*, EJNEA_3^*)."""
-    jtype, R_tree, p_tree, mass, com, inertia, gravity, B, K = model
+    jtype, R_tree, p_tree, mass, com, inertia, gravity, B, K, Fv, ks, wrench = model
     N = q.shape[0]
     M = np.empty((1, N, N))
     _crba_kernel(jtype, R_tree, p_tree, mass, com, inertia, q.reshape((1, N)), M)
@@ -216,7 +219,7 @@ def _link_acc_jerk(model, q, dq, tau_e, dtau_e, ddq, d3q):
 def _fl_torque(model, gains, q, dq, tau_e, dtau_e, qd, tau):
     """The feedback-linearizing torque (12)-(13), (45).  qd: (5, N) desired q_d..q_d''''."""
     N = q.shape[0]
-    B, K = model[7], model[8]
+    B, K, Fv, ks = model[7], model[8], model[9], model[10]
     ddq, d3q = np.empty(N), np.empty(N)
     _link_acc_jerk(model, q, dq, tau_e, dtau_e, ddq, d3q)
     c = np.empty((N, 5))
@@ -225,16 +228,20 @@ def _fl_torque(model, gains, q, dq, tau_e, dtau_e, qd, tau):
                + gains[1] * (qd[1] - dq) + gains[0] * (qd[0] - q))
     o = np.empty((N, 3))
     _tau_e_one(model, c, 2, o)                                # (45)
-    tau[:] = B * (ddq + o[:, 2] / K) + o[:, 0]                # (42)-(43)
+    for i in range(N):                                        # (42)-(43)
+        tau[i] = _motor(B[i], Fv[i], K[i], ks[i], q[i], dq[i], ddq[i], o[i, 0], o[i, 1], o[i, 2])[3]
 
 
 @njit(cache=True)
 def _plant_rhs(model, x, tau, dx):
-    """(4a)-(4b): dx/dt for x = (q, theta_m, q', theta_m')."""
-    jtype, R_tree, p_tree, mass, com, inertia, gravity, B, K = model
+    """(4a)-(4b): dx/dt for x = (q, theta_m, q', theta_m'), with the motor friction
+    B theta_m'' + F theta_m' + tau_e = tau and tau_e = psi(theta_m - q)."""
+    jtype, R_tree, p_tree, mass, com, inertia, gravity, B, K, Fv, ks, wrench = model
     N = tau.shape[0]
     q, th, dq, dth = x[:N], x[N:2 * N], x[2 * N:3 * N], x[3 * N:]
-    tau_e = K * (th - q)
+    tau_e = np.empty(N)
+    for i in range(N):
+        tau_e[i] = _spring(K[i], ks[i], th[i] - q[i])[0]
     M = np.empty((1, N, N))
     _crba_kernel(jtype, R_tree, p_tree, mass, com, inertia, q.reshape((1, N)), M)
     L, D = np.empty((N, N)), np.empty(N)
@@ -246,7 +253,7 @@ def _plant_rhs(model, x, tau, dx):
     dx[:N] = dq
     dx[N:2 * N] = dth
     _ldl_solve(L, D, tau_e - o[:, 0], dx[2 * N:3 * N])
-    dx[3 * N:] = (tau - tau_e) / B
+    dx[3 * N:] = (tau - Fv * dth - tau_e) / B
 
 
 @njit(cache=True)
@@ -256,9 +263,13 @@ def _torque(mode, ctrl, plant, gains, x, qd, tau_ff, tau):
         tau[:] = tau_ff
         return
     N = tau.shape[0]
-    K = plant[8]
+    K, ks = plant[8], plant[10]
     q, th, dq, dth = x[:N], x[N:2 * N], x[2 * N:3 * N], x[3 * N:]
-    _fl_torque(ctrl, gains, q, dq, K * (th - q), K * (dth - dq), qd, tau)   # sensed from the plant
+    tau_e, dtau_e = np.empty(N), np.empty(N)
+    for i in range(N):                                        # sensed from the plant
+        p, d1, _d2 = _spring(K[i], ks[i], th[i] - q[i])
+        tau_e[i], dtau_e[i] = p, d1 * (dth[i] - dq[i])
+    _fl_torque(ctrl, gains, q, dq, tau_e, dtau_e, qd, tau)
 
 
 @njit(cache=True)
@@ -422,8 +433,12 @@ def initial_state(plant: Robot, traj, initial_error=0.0):
     from .engine import tau_e_derivatives
     qd = traj.evaluate(traj.times[:1], traj.si_scale(plant))[:, 0]
     q0 = qd[0] + np.broadcast_to(np.asarray(initial_error, float), (plant.N,))
-    tau_e, dtau_e = tau_e_derivatives(plant, [q0[None], qd[1][None], qd[2][None], qd[3][None]])[:, 0]
-    return np.concatenate([q0, q0 + tau_e / plant.K, qd[1], qd[1] + dtau_e / plant.K])
+    tau_e, dtau_e = tau_e_derivatives(plant, [q0[None], qd[1][None], qd[2][None], qd[3][None]],
+                                      traj.tip_wrench)[:, 0]
+    phi = [_deflection(plant.K[i], plant.spring[i], tau_e[i], dtau_e[i], 0.0)[:2]
+           for i in range(plant.N)]
+    phi, dphi = np.array(phi).T
+    return np.concatenate([q0, q0 + phi, qd[1], qd[1] + dphi])
 
 
 def run(robot: Robot, traj, gains=None, initial_error=0.0, control_period=None, plant=None,
@@ -444,7 +459,7 @@ def run(robot: Robot, traj, gains=None, initial_error=0.0, control_period=None, 
     x = initial_state(plant, traj, initial_error)
     K_total = traj.num_samples
     xs, taus = np.empty((K_total, 4 * robot.N)), np.empty((K_total, robot.N))
-    ctrl_m, plant_m = model_tuple(robot), model_tuple(plant)
+    ctrl_m, plant_m = model_tuple(robot, traj.tip_wrench), model_tuple(plant, traj.tip_wrench)
     t0 = traj.times[0]
     for k0 in range(0, K_total - 1, _CHUNK_SAMPLES):
         k1 = min(k0 + _CHUNK_SAMPLES, K_total - 1)
@@ -453,7 +468,8 @@ def run(robot: Robot, traj, gains=None, initial_error=0.0, control_period=None, 
         th[-1] = traj.sample_times(k1, k1 + 1)[0]
         des = traj.evaluate(th, scale)                                  # (5, 2n+1, N)
         end = traj.evaluate(th[2::2], scale, left=True)                 # (5, n, N)
-        ff, ff_end = ((ejnea(robot, *des), ejnea(robot, *end)) if mode == 1 else
+        ff, ff_end = ((ejnea(robot, *des, traj.tip_wrench), ejnea(robot, *end, traj.tip_wrench))
+                      if mode == 1 else
                       (np.zeros((2 * n + 1, robot.N)), np.zeros((n, robot.N))))
         _rk4(mode, ctrl_m, plant_m, g, x, np.ascontiguousarray(des.transpose(1, 0, 2)), ff,
              np.ascontiguousarray(end.transpose(1, 0, 2)), ff_end, h, n, hold, per_sample,
@@ -463,7 +479,7 @@ def run(robot: Robot, traj, gains=None, initial_error=0.0, control_period=None, 
     des = traj.evaluate(tlast, scale)
     xs[-1] = x
     tau = np.empty(robot.N)
-    ff = ejnea(robot, *des)[0] if mode == 1 else np.zeros(robot.N)
+    ff = ejnea(robot, *des, traj.tip_wrench)[0] if mode == 1 else np.zeros(robot.N)
     _torque(mode, ctrl_m, plant_m, g, x, np.ascontiguousarray(des[:, 0]), ff, tau)
     taus[-1] = tau if not hold else taus[-2]
     t = traj.sample_times()
@@ -471,4 +487,4 @@ def run(robot: Robot, traj, gains=None, initial_error=0.0, control_period=None, 
     q_d = traj.evaluate(t, scale)[0]
     q, th_m = xs[:, :N], xs[:, N:2 * N]
     return TrackResult(t=t, q_d=q_d, q=q, e=q_d - q, tau=taus, theta_m=th_m,
-                       tau_e=plant.K * (th_m - q), step=h)
+                       tau_e=spring_torque(plant, th_m - q), step=h)

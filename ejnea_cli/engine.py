@@ -331,17 +331,98 @@ def elastic_torques(robot: Robot, q, dq, ddq, d3q, d4q, tip_wrench=None):
     return tuple(x[0] for x in d) if single else tuple(d)
 
 
-def motor_layer(robot: Robot, q, dq, ddq, tau_e, dtau_e, ddtau_e):
-    """Motor side (7)-(10), (42)-(43): theta_m, theta_m', theta_m'' and tau."""
-    theta_m = q + tau_e / robot.K
-    dtheta_m = dq + dtau_e / robot.K
-    ddtheta_m = ddq + ddtau_e / robot.K                                    # (42)
-    tau = robot.B * ddtheta_m + tau_e                                      # (43)
-    return theta_m, dtheta_m, ddtheta_m, tau
+# ---- the motor side (7)-(10), (42)-(43), outside the link recursion -------------------
+# The spring is tau_e = psi(phi), phi = theta_m - q, psi(phi) = K phi + k3 phi^3 + k5 phi^5
+# + ... (strictly increasing; linear when there are no k3, k5, ...), and the motor
+# equation (4b) is  B theta_m'' + F theta_m' + tau_e = tau.
+
+@njit(cache=True)
+def _spring(k1, ks, phi):
+    """psi(phi), psi'(phi), psi''(phi) for psi = k1 phi + ks[0] phi^3 + ks[1] phi^5 + ..."""
+    p, d1, d2 = k1 * phi, k1, 0.0
+    for m in range(ks.shape[0]):
+        e = 2 * m + 3
+        p += ks[m] * phi ** e
+        d1 += e * ks[m] * phi ** (e - 1)
+        d2 += e * (e - 1) * ks[m] * phi ** (e - 2)
+    return p, d1, d2
 
 
 @njit(cache=True)
-def _ejnea_tau(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, B, K,
+def _deflection(k1, ks, tau_e, dtau_e, ddtau_e):
+    """phi, phi', phi'' from tau_e, tau_e', tau_e'' (seed 7-8 for a linear spring):
+    phi = psi^-1(tau_e) by Newton safeguarded by bisection, phi' = tau_e' / psi'(phi),
+    phi'' = (tau_e'' - psi''(phi) phi'^2) / psi'(phi)."""
+    if ks.shape[0] == 0:
+        return tau_e / k1, dtau_e / k1, ddtau_e / k1
+    lo, hi = -abs(tau_e) / k1 - 1e-300, abs(tau_e) / k1 + 1e-300
+    while _spring(k1, ks, lo)[0] > tau_e:
+        lo *= 2.0
+    while _spring(k1, ks, hi)[0] < tau_e:
+        hi *= 2.0
+    phi = tau_e / k1
+    if phi < lo or phi > hi:
+        phi = 0.5 * (lo + hi)
+    for _ in range(200):
+        p, d1, _d2 = _spring(k1, ks, phi)
+        if p > tau_e:
+            hi = phi
+        else:
+            lo = phi
+        step = (p - tau_e) / d1
+        nxt = phi - step
+        if not (lo < nxt < hi):
+            nxt = 0.5 * (lo + hi)
+        if abs(nxt - phi) <= 1e-16 * abs(nxt) or hi - lo <= 1e-16 * max(abs(lo), abs(hi)):
+            phi = nxt
+            break
+        phi = nxt
+    _p, d1, d2 = _spring(k1, ks, phi)
+    dphi = dtau_e / d1
+    return phi, dphi, (ddtau_e - d2 * dphi * dphi) / d1
+
+
+@njit(cache=True)
+def _motor(B, F, k1, ks, q, dq, ddq, tau_e, dtau_e, ddtau_e):
+    """theta_m, theta_m', theta_m'' (9, 42) and tau (10, 43) of one joint."""
+    phi, dphi, ddphi = _deflection(k1, ks, tau_e, dtau_e, ddtau_e)
+    dtheta_m = dq + dphi
+    ddtheta_m = ddq + ddphi
+    return q + phi, dtheta_m, ddtheta_m, B * ddtheta_m + F * dtheta_m + tau_e
+
+
+@njit(cache=True)
+def _motor_layer_kernel(B, F, K, ks, q, dq, ddq, tau_e, dtau_e, ddtau_e, out):
+    """out[0..3] = theta_m, theta_m', theta_m'', tau for (T, N) series."""
+    T, N = q.shape
+    for t in range(T):
+        for i in range(N):
+            th, dth, ddth, tau = _motor(B[i], F[i], K[i], ks[i], q[t, i], dq[t, i], ddq[t, i],
+                                        tau_e[t, i], dtau_e[t, i], ddtau_e[t, i])
+            out[0, t, i], out[1, t, i], out[2, t, i], out[3, t, i] = th, dth, ddth, tau
+
+
+def spring_torque(robot: Robot, phi) -> np.ndarray:
+    """tau_e = psi(phi) = K phi + k3 phi^3 + ... for deflections phi (..., N)."""
+    phi = np.asarray(phi, float)
+    tau = robot.K * phi
+    for m in range(robot.spring.shape[1]):
+        tau = tau + robot.spring[:, m] * phi ** (2 * m + 3)
+    return tau
+
+
+def motor_layer(robot: Robot, q, dq, ddq, tau_e, dtau_e, ddtau_e):
+    """Motor side (7)-(10), (42)-(43): theta_m, theta_m', theta_m'' and tau, shaped like q."""
+    arrs = [np.ascontiguousarray(np.atleast_2d(np.asarray(x, float)))
+            for x in (q, dq, ddq, tau_e, dtau_e, ddtau_e)]
+    out = np.empty((4,) + arrs[0].shape)
+    _motor_layer_kernel(robot.B, robot.F, robot.K, robot.spring, *arrs, out)
+    single = np.ndim(q) == 1
+    return tuple(x[0] if single else x for x in out)
+
+
+@njit(cache=True)
+def _ejnea_tau(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, B, F, K, ks,
                q, dq, ddq, d3q, d4q, tau):
     """(44): tau_d for (T, N) link motion in one compiled call (the single-sample path)."""
     T, N = q.shape
@@ -354,7 +435,8 @@ def _ejnea_tau(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, B
     _tau_e_kernel(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, 2, e)
     for t in range(T):
         for i in range(N):
-            tau[t, i] = B[i] * (ddq[t, i] + e[t, i, 2] / K[i]) + e[t, i, 0]    # (42)-(43)
+            tau[t, i] = _motor(B[i], F[i], K[i], ks[i], q[t, i], dq[t, i], ddq[t, i],
+                               e[t, i, 0], e[t, i, 1], e[t, i, 2])[3]             # (42)-(43)
 
 
 def ejnea(robot: Robot, q, dq, ddq, d3q, d4q, tip_wrench=None) -> np.ndarray:
@@ -364,7 +446,8 @@ def ejnea(robot: Robot, q, dq, ddq, d3q, d4q, tip_wrench=None) -> np.ndarray:
         # one sample, as a controller calls it: a single compiled call, no array glue
         tau = np.empty((1, q.shape[0]))
         _ejnea_tau(robot.joint_type, robot.R_tree, robot.p_tree, robot.mass, robot.com,
-                   robot.inertia, robot.gravity, _NO_WRENCH, robot.B, robot.K, q[None],
+                   robot.inertia, robot.gravity, _NO_WRENCH, robot.B, robot.F, robot.K,
+                   robot.spring, q[None],
                    *(np.asarray(x, dtype=float)[None] for x in (dq, ddq, d3q, d4q)), tau)
         return tau[0]
     tau_e, dtau_e, ddtau_e = elastic_torques(robot, q, dq, ddq, d3q, d4q, tip_wrench)
@@ -373,5 +456,7 @@ def ejnea(robot: Robot, q, dq, ddq, d3q, d4q, tip_wrench=None) -> np.ndarray:
 
 
 def rigid_torque(robot: Robot, q, dq, ddq, tip_wrench=None) -> np.ndarray:
-    """tau_r = RNEA(q, q', q'') = (M(q) + B) q'' + n(q, q') (seed 2)."""
-    return ejnea2(robot, q, dq, ddq, tip_wrench) + robot.B * np.asarray(ddq, float)
+    """tau_r = RNEA(q, q', q'') = (M(q) + B) q'' + n(q, q') (seed 2), + F q' with motor
+    friction (rigid joints: theta_m = q)."""
+    return (ejnea2(robot, q, dq, ddq, tip_wrench) + robot.B * np.asarray(ddq, float)
+            + robot.F * np.asarray(dq, float))

@@ -18,6 +18,8 @@ Glossary (the seed's symbols, Sec. III):
     I_i      central inertia of augmented link i, in frame i          inertia[i]
     B_i      drive inertia reflected through the gear                 B[i]
     K_i      joint stiffness                                          K[i]
+    F_i      motor viscous friction: tau = B theta_m'' + F theta_m' + tau_e    F[i]
+    k3, k5.. odd spring terms: tau_e = K phi + k3 phi^3 + ...        spring[i]
     g        gravity acceleration in the base frame                   gravity
 """
 from __future__ import annotations
@@ -53,15 +55,22 @@ class Robot:
     com: np.ndarray          # (N, 3) in joint frame i
     inertia: np.ndarray      # (N, 3, 3) about the CoM, in joint frame i
     B: np.ndarray            # (N,) drive inertia
-    K: np.ndarray            # (N,) joint stiffness
+    K: np.ndarray            # (N,) joint stiffness (k1 of a nonlinear spring)
+    F: np.ndarray = None     # (N,) motor viscous friction (default 0)
+    spring: np.ndarray = None  # (N, M) k3, k5, ...: tau_e = K phi + k3 phi^3 + k5 phi^5 + ...
     gravity: np.ndarray = field(default_factory=lambda: np.array(DEFAULT_GRAVITY))
     R_tip: np.ndarray = field(default_factory=lambda: np.eye(3))   # tip frame in joint frame N
     p_tip: np.ndarray = field(default_factory=lambda: np.zeros(3))
     source: dict = field(default_factory=dict)  # provenance (file names), not used by algorithms
 
     def __post_init__(self):
-        for name in ("joint_type", "R_tree", "p_tree", "mass", "com", "inertia", "B", "K",
-                     "gravity", "R_tip", "p_tip"):
+        n = len(self.joint_names)
+        if self.F is None:
+            object.__setattr__(self, "F", np.zeros(n))
+        if self.spring is None:
+            object.__setattr__(self, "spring", np.zeros((n, 0)))
+        for name in ("joint_type", "R_tree", "p_tree", "mass", "com", "inertia", "B", "K", "F",
+                     "spring", "gravity", "R_tip", "p_tip"):
             a = np.array(getattr(self, name), dtype=np.int64 if name == "joint_type" else float)
             a.setflags(write=False)
             object.__setattr__(self, name, a)
@@ -109,3 +118,26 @@ def from_dh(name, joint_names, joint_type, alpha, a, d, theta, mass, com_dh, ine
     return Robot(name=name, joint_names=joint_names, joint_type=joint_type, R_tree=R_tree,
                  p_tree=p_tree, mass=mass, com=com, inertia=inertia, B=B, K=K,
                  gravity=gravity, R_tip=R_prev, p_tip=p_prev)
+
+
+def merge_inertia(m1, c1, I1, m2, c2, I2):
+    """Two rigid bodies as one: mass, CoM and central inertia (parallel-axis theorem),
+    all in one frame."""
+    m = m1 + m2
+    c = (m1 * np.asarray(c1) + m2 * np.asarray(c2)) / m
+
+    def shifted(mi, ci, Ii):
+        d = np.asarray(ci) - c
+        return np.asarray(Ii) + mi * (d @ d * np.eye(3) - np.outer(d, d))
+    return m, c, shifted(m1, c1, I1) + shifted(m2, c2, I2)
+
+
+def with_payload(robot: Robot, mass, com, inertia) -> Robot:
+    """The robot carrying a payload rigidly attached to the last link, given in the tip
+    frame (DH frame N, or the URDF tip link): merged into body N."""
+    c_J = robot.R_tip @ np.asarray(com, float) + robot.p_tip
+    I_J = robot.R_tip @ np.asarray(inertia, float) @ robot.R_tip.T
+    m, c, I = merge_inertia(robot.mass[-1], robot.com[-1], robot.inertia[-1], mass, c_J, I_J)
+    masses, coms, inertias = robot.mass.copy(), robot.com.copy(), robot.inertia.copy()
+    masses[-1], coms[-1], inertias[-1] = m, c, I
+    return robot.replace(mass=masses, com=coms, inertia=inertias)

@@ -71,7 +71,7 @@ def feedforward_at(robot: Robot, t, qs, tip_wrench=None) -> FeedforwardResult:
     q, dq, ddq, d3q, d4q = qs
     tau_e, dtau_e, ddtau_e = tau_e_derivatives(robot, qs, tip_wrench)
     theta_m, dtheta_m, ddtheta_m, tau = motor_layer(robot, q, dq, ddq, tau_e, dtau_e, ddtau_e)
-    tau_rigid = tau_e + robot.B * ddq                                      # (2)
+    tau_rigid = tau_e + robot.B * ddq + robot.F * dq                       # (2)
     return FeedforwardResult(t=t, q=q, dq=dq, ddq=ddq, d3q=d3q, d4q=d4q, tau=tau,
                              theta_m=theta_m, dtheta_m=dtheta_m, ddtheta_m=ddtheta_m,
                              phi=theta_m - q, tau_e=tau_e, dtau_e=dtau_e, ddtau_e=ddtau_e,
@@ -83,7 +83,7 @@ def feedforward_chunks(robot: Robot, trajectory: Trajectory, chunk: int = CHUNK)
     scale = trajectory.si_scale(robot)
     for start in range(0, trajectory.num_samples, chunk):
         t = trajectory.sample_times(start, start + chunk)
-        yield feedforward_at(robot, t, trajectory.evaluate(t, scale))
+        yield feedforward_at(robot, t, trajectory.evaluate(t, scale), trajectory.tip_wrench)
 
 
 def feedforward(robot: Robot, trajectory: Trajectory) -> FeedforwardResult:

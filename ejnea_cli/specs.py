@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from .model import PRISMATIC, REVOLUTE, DEFAULT_GRAVITY, Robot, from_dh
+from .model import PRISMATIC, REVOLUTE, DEFAULT_GRAVITY, Robot, from_dh, with_payload
 from .trajectory import Trajectory
 
 
@@ -211,11 +211,11 @@ def parse_number(raw, node, key):
 
 # ---- robot -----------------------------------------------------------------------------
 
-ROBOT_FIELDS = ("name", "gravity", "joints")
+ROBOT_FIELDS = ("name", "gravity", "joints", "payload")
 JOINT_FIELDS = ("name", "type", "dh", "link", "drive")
 DH_FIELDS = ("alpha", "a", "d", "theta")
 LINK_FIELDS = ("mass", "com", "inertia")
-DRIVE_FIELDS = ("inertia", "stiffness")
+DRIVE_FIELDS = ("inertia", "stiffness", "viscous_friction")
 JOINT_TYPES = {"revolute": REVOLUTE, "prismatic": PRISMATIC}
 
 
@@ -244,6 +244,83 @@ def inertia_matrix(node: Node, key) -> np.ndarray:
     return I
 
 
+def stiffness(node: Node, key="stiffness"):
+    """(k1, (k3, k5, ...)) from a number K or {polynomial: [k1, k3, k5, ...]} (or
+    {polynomial: {1: k1, 3: k3, ...}} by power): tau_e = k1 phi + k3 phi^3 + ...; the
+    spring must be odd and strictly increasing (k1 > 0, psi' > 0 for every phi)."""
+    raw = node.data[key]
+    if not isinstance(raw, dict):
+        return node.number(key, positive=True), ()
+    spec = node.child(key)
+    spec.check_keys(("polynomial",), required=("polynomial",))
+    poly = spec.data["polynomial"]
+    where = spec.sub("polynomial")
+    if isinstance(poly, dict):
+        pn = spec.child("polynomial")
+        powers = {}
+        for p in poly:
+            if isinstance(p, bool) or not isinstance(p, int) or p < 1:
+                raise pn.error(str(p), "powers must be odd integers 1, 3, 5, ...")
+            if p % 2 == 0:
+                raise pn.error(str(p), f"even power {p}: the spring polynomial must be odd "
+                                       "(tau_e(-phi) = -tau_e(phi))")
+            powers[p] = pn.number(p)
+        coeffs = [powers.get(p, 0.0) for p in range(1, max(powers) + 1, 2)]
+    else:
+        coeffs = list(spec.vector("polynomial"))
+        if not coeffs:
+            raise SpecError(node.source, where, "must not be empty")
+    if not coeffs[0] > 0:
+        raise SpecError(node.source, where, f"k1 must be > 0, got {coeffs[0]:g}")
+    while len(coeffs) > 1 and coeffs[-1] == 0:
+        coeffs.pop()
+    if coeffs[-1] < 0:
+        raise SpecError(node.source, where, f"negative leading coefficient {coeffs[-1]:g}: the "
+                                            "spring would soften and turn over")
+    # psi'(phi) = sum (2m+1) k_(2m+1) x^m with x = phi^2 >= 0 must have no root x >= 0
+    dpoly = [(2 * m + 1) * c for m, c in enumerate(coeffs)]
+    for x in np.roots(dpoly[::-1]) if len(dpoly) > 1 else ():
+        if abs(x.imag) <= 1e-9 * max(abs(x), 1.0) and x.real >= 0:
+            raise SpecError(node.source, where, "not strictly increasing: d tau_e/d phi = 0 at "
+                                                f"phi = +-{np.sqrt(x.real):.6g}")
+    return coeffs[0], tuple(coeffs[1:])
+
+
+def drive(node: Node, required=("inertia", "stiffness")) -> dict:
+    """The fields of a drive entry that are present: inertia B, stiffness (k1, ks),
+    viscous_friction F."""
+    node.check_keys(DRIVE_FIELDS, required=required)
+    out = {}
+    if "inertia" in node.data:
+        out["inertia"] = node.number("inertia", positive=True)
+    if "stiffness" in node.data:
+        out["stiffness"] = stiffness(node)
+    if "viscous_friction" in node.data:
+        out["viscous_friction"] = node.number("viscous_friction", nonneg=True)
+    return out
+
+
+def drive_arrays(drives) -> dict:
+    """Model arrays B, K, F, spring (N, M: k3, k5, ... padded with zeros) from drive dicts."""
+    M = max(len(d["stiffness"][1]) for d in drives)
+    spring = np.zeros((len(drives), M))
+    for i, d in enumerate(drives):
+        spring[i, :len(d["stiffness"][1])] = d["stiffness"][1]
+    return {"B": np.array([d["inertia"] for d in drives]),
+            "K": np.array([d["stiffness"][0] for d in drives]),
+            "F": np.array([d.get("viscous_friction", 0.0) for d in drives]), "spring": spring}
+
+
+def payload(top: Node, robot: Robot) -> Robot:
+    """`payload: {mass, com, inertia}` in the tip frame, merged into the last link."""
+    if "payload" not in top.data:
+        return robot
+    node = top.child("payload")
+    node.check_keys(LINK_FIELDS, required=LINK_FIELDS)
+    return with_payload(robot, node.number("mass", positive=True), node.vector("com", 3),
+                        inertia_matrix(node, "inertia"))
+
+
 def robot_from_mapping(data, source, base_dir=None) -> Robot:
     if isinstance(data, dict) and ("urdf" in data or (
             "joints" not in data and any(k in data for k in URDF_ONLY_FIELDS))):
@@ -254,7 +331,7 @@ def robot_from_mapping(data, source, base_dir=None) -> Robot:
     gravity = top.vector("gravity", 3) if "gravity" in data else np.array(DEFAULT_GRAVITY)
     joints = top.list("joints")
     cols = {k: [] for k in ("names", "types", "alpha", "a", "d", "theta", "mass", "com",
-                            "inertia", "B", "K")}
+                            "inertia", "drives")}
     for i, j in enumerate(joints):
         j.check_keys(JOINT_FIELDS, required=("type", "dh", "link", "drive"))
         jname = j.string("name") if "name" in j.data else f"j{i + 1}"
@@ -267,8 +344,6 @@ def robot_from_mapping(data, source, base_dir=None) -> Robot:
         dh.check_keys(DH_FIELDS, required=DH_FIELDS)
         link = j.child("link")
         link.check_keys(LINK_FIELDS, required=LINK_FIELDS)
-        drive = j.child("drive")
-        drive.check_keys(DRIVE_FIELDS, required=DRIVE_FIELDS)
         cols["names"].append(jname)
         cols["types"].append(JOINT_TYPES[jtype])
         for k in DH_FIELDS:
@@ -276,15 +351,16 @@ def robot_from_mapping(data, source, base_dir=None) -> Robot:
         cols["mass"].append(link.number("mass", positive=True))
         cols["com"].append(link.vector("com", 3))
         cols["inertia"].append(inertia_matrix(link, "inertia"))
-        cols["B"].append(drive.number("inertia", positive=True))
-        cols["K"].append(drive.number("stiffness", positive=True))
+        cols["drives"].append(drive(j.child("drive")))
+    d = drive_arrays(cols["drives"])
     robot = from_dh(name, cols["names"], cols["types"], cols["alpha"], cols["a"], cols["d"],
-                    cols["theta"], cols["mass"], cols["com"], cols["inertia"], cols["B"],
-                    cols["K"], gravity)
-    return robot.replace(source={"file": source})
+                    cols["theta"], cols["mass"], cols["com"], cols["inertia"], d["B"],
+                    d["K"], gravity)
+    robot = robot.replace(F=d["F"], spring=d["spring"], source={"file": source})
+    return payload(top, robot)
 
 
-URDF_ROBOT_FIELDS = ("name", "urdf", "base_link", "tip_link", "gravity", "drives")
+URDF_ROBOT_FIELDS = ("name", "urdf", "base_link", "tip_link", "gravity", "drives", "payload")
 URDF_ONLY_FIELDS = ("urdf", "base_link", "tip_link", "drives")
 DEFAULT_DRIVE = "default"
 
@@ -325,10 +401,11 @@ def urdf_robot_from_mapping(data, source, base_dir=None) -> Robot:
         chain = model.chain(base_link, tip_link)
     except urdf_mod.ChainError as e:
         raise top.error(e.field, e.message) from None
-    B, K = _chain_drives(top, entries, chain, model)
+    d = drive_arrays(_chain_drives(top, entries, chain, model))
     if name is None:
         name = model.name if model.name and model.name.isprintable() else Path(source).stem
-    return chain.robot(name, B, K, gravity, source={"file": source, "urdf": shown})
+    robot = chain.robot(name, d["B"], d["K"], gravity, source={"file": source, "urdf": shown})
+    return payload(top, robot.replace(F=d["F"], spring=d["spring"]))
 
 
 def _drive_entries(top: Node) -> dict:
@@ -343,9 +420,7 @@ def _drive_entries(top: Node) -> dict:
     for key in drives.data:
         if not isinstance(key, str):
             raise drives.error(str(key), f"expected a joint name, got {_kind(key)}")
-        entry = drives.child(key)
-        entry.check_keys(DRIVE_FIELDS)
-        entries[key] = {f: entry.number(f, positive=True) for f in DRIVE_FIELDS if f in entry.data}
+        entries[key] = drive(drives.child(key), required=())
     return entries
 
 
@@ -366,14 +441,18 @@ def _chain_drives(top: Node, entries: dict, chain, model):
             why = f"joint {key!r} is not on the chain {chain.base_link} -> {chain.tip_link}"
         raise top.error(f"drives.{key}", f"{why} (chain joints: {listed})")
     default = entries.get(DEFAULT_DRIVE, {})
-    B, K = [], []
+    drives = []
     for jname in names:
         own = entries.get(jname, {})
-        for f, out in (("inertia", B), ("stiffness", K)):
+        d = {}
+        drives.append(d)
+        if "viscous_friction" in own or "viscous_friction" in default:
+            d["viscous_friction"] = own.get("viscous_friction", default.get("viscous_friction"))
+        for f in ("inertia", "stiffness"):
             if f in own:
-                out.append(own[f])
+                d[f] = own[f]
             elif f in default:
-                out.append(default[f])
+                d[f] = default[f]
             elif jname in entries:
                 raise top.error(f"drives.{jname}.{f}", "missing required field (and no "
                                                        f"drives.{DEFAULT_DRIVE}.{f})")
@@ -383,7 +462,7 @@ def _chain_drives(top: Node, entries: dict, chain, model):
             else:
                 raise top.error("drives", f"no drive for chain joint {jname!r} and no "
                                           f"'{DEFAULT_DRIVE}' (chain joints: {listed})")
-    return np.array(B), np.array(K)
+    return drives
 
 
 def load_robot(path_or_mapping) -> Robot:
@@ -394,8 +473,9 @@ def load_robot(path_or_mapping) -> Robot:
 
 # ---- trajectory ------------------------------------------------------------------------
 
-REST_FIELDS = ("name", "unit", "duration", "sample_time", "start", "goal")
-WAYPOINT_TRAJ_FIELDS = ("name", "unit", "sample_time", "waypoints")
+REST_FIELDS = ("name", "unit", "duration", "sample_time", "start", "goal", "tip_wrench")
+WAYPOINT_TRAJ_FIELDS = ("name", "unit", "sample_time", "waypoints", "tip_wrench")
+WRENCH_FIELDS = ("force", "moment")
 WAYPOINT_FIELDS = ("time", "position", "velocity", "acceleration", "jerk")
 UNITS = ("rad", "deg")
 MAX_SAMPLES = 1e9
@@ -451,8 +531,15 @@ def trajectory_from_mapping(data, source) -> Trajectory:
     if abs(steps - round(steps)) > 1e-9 * max(steps, 1.0) or round(steps) < 1:
         raise top.error("sample_time", f"{dt:g} s does not divide the time span {span:g} s "
                                        "into a whole number of steps")
+    wrench = None
+    if "tip_wrench" in data:        # the seed's f_{N+1}, n_{N+1}: what the tip exerts, tip frame
+        wn = top.child("tip_wrench")
+        wn.check_keys(WRENCH_FIELDS)
+        wrench = np.concatenate([wn.vector(k, 3) if k in wn.data else np.zeros(3)
+                                 for k in WRENCH_FIELDS])
     return Trajectory(name=name, unit=unit, sample_time=dt, times=np.array(times),
-                      knots=np.array(knots), source={"file": source, "count_field": count_field})
+                      knots=np.array(knots), source={"file": source, "count_field": count_field},
+                      tip_wrench=wrench)
 
 
 def load_trajectory(path_or_mapping) -> Trajectory:

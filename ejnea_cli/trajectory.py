@@ -33,6 +33,7 @@ class Trajectory:
     times: np.ndarray         # (S+1,) waypoint times, increasing
     knots: np.ndarray         # (S+1, 4, N) position, velocity, acceleration, jerk at waypoints
     source: dict = field(default_factory=dict)
+    tip_wrench: np.ndarray | None = None      # (6,) force, moment the tip exerts, tip frame
     coeffs: np.ndarray = field(init=False)   # (S, 8, N) in normalised time
 
     def __post_init__(self):

@@ -567,10 +567,10 @@ def test_tracking_figures_draw_the_file_data(tracked, which):
     for i, line in enumerate(ax.get_lines()):
         np.testing.assert_array_equal(line.get_ydata(), e_deg[:, i])
     assert ax.get_lines()[0].get_ydata()[0] == pytest.approx(-np.degrees(0.01))   # the offset
-    # fig 2: |e| on a log axis, positive; nothing clipped in the closed loop, so no note
+    # fig 2: |e| on a log axis, positive; a note only if some |e| had to be clipped
     (ax,) = figs[1].axes
     assert ax.get_yscale() == "log" and "|e|" in ax.get_ylabel() and "[deg]" in ax.get_ylabel()
-    assert np.all(np.abs(e_deg) > 0) and not ax.texts
+    assert bool(ax.texts) == bool(np.any(np.abs(e_deg) < plot.log_floor(np.abs(e_deg))))
     floor = plot.log_floor(np.abs(e_deg))
     for i, line in enumerate(ax.get_lines()):
         y = line.get_ydata()
