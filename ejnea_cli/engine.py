@@ -353,7 +353,10 @@ def _deflection(k1, ks, tau_e, dtau_e, ddtau_e):
     """phi, phi', phi'' from tau_e, tau_e', tau_e'' (seed 7-8 for a linear spring):
     phi = psi^-1(tau_e) by Newton safeguarded by bisection, phi' = tau_e' / psi'(phi),
     phi'' = (tau_e'' - psi''(phi) phi'^2) / psi'(phi)."""
-    if ks.shape[0] == 0:
+    linear = True
+    for m in range(ks.shape[0]):
+        linear = linear and ks[m] == 0.0
+    if linear:
         return tau_e / k1, dtau_e / k1, ddtau_e / k1
     lo, hi = -abs(tau_e) / k1 - 1e-300, abs(tau_e) / k1 + 1e-300
     while _spring(k1, ks, lo)[0] > tau_e:
