@@ -9,7 +9,6 @@ from __future__ import annotations
 import json
 import os
 import tempfile
-import time
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -138,6 +137,39 @@ def metadata(robot, traj, layout=FEEDFORWARD, extra=None) -> dict:
     return meta
 
 
+JOINT_STATES_TOPIC = "/ejnea/joint_states"
+JOINT_STATE = "sensor_msgs/msg/JointState"
+# The full ROS 2 definition, dependencies after a line of 80 '=' (the ros2msg convention).
+JOINT_STATE_MSGDEF = "\n".join([
+    "std_msgs/Header header", "string[] name", "float64[] position", "float64[] velocity",
+    "float64[] effort", "=" * 80, "MSG: std_msgs/Header",
+    "builtin_interfaces/Time stamp", "string frame_id", "=" * 80,
+    "MSG: builtin_interfaces/Time", "int32 sec", "uint32 nanosec", ""])
+
+
+class _JointStates:
+    """`/ejnea/joint_states` as sensor_msgs/msg/JointState in CDR: the motor side
+    (position theta_m, velocity theta_m', effort tau) stamped with t, for ROS 2 tools."""
+
+    def __init__(self, writer, robot):
+        from mcap_ros2._dynamic import serialize_dynamic
+
+        self.w, self.names = writer, list(robot.joint_names)
+        schema = writer.register_schema(JOINT_STATE, "ros2msg", JOINT_STATE_MSGDEF.encode())
+        self.channel = writer.register_channel(JOINT_STATES_TOPIC, "cdr", schema)
+        self.encode = serialize_dynamic(JOINT_STATE, JOINT_STATE_MSGDEF)[JOINT_STATE]
+
+    def add(self, part, seq0):
+        for k, (t, th, dth, tau) in enumerate(zip(part.t.tolist(), part.theta_m.tolist(),
+                                                  part.dtheta_m.tolist(), part.tau.tolist())):
+            ns = round(t * 1e9)
+            msg = {"header": {"stamp": {"sec": ns // 1_000_000_000, "nanosec": ns % 1_000_000_000},
+                              "frame_id": ""},
+                   "name": self.names, "position": th, "velocity": dth, "effort": tau}
+            self.w.add_message(self.channel, log_time=ns, data=self.encode(msg),
+                               publish_time=ns, sequence=seq0 + k)
+
+
 def write_mcap(f, chunks, robot, traj, attachments=(), layout=FEEDFORWARD, extra=None):
     """One JSON message per sample on the layout's topic, with a jsonschema schema,
     log_time = publish_time = t in ns; metadata 'ejnea'; the input files attached."""
@@ -149,22 +181,27 @@ def write_mcap(f, chunks, robot, traj, attachments=(), layout=FEEDFORWARD, extra
     schema = w.register_schema(layout.schema_name, "jsonschema",
                                json.dumps(message_schema(robot, layout)).encode())
     channel = w.register_channel(layout.topic, "json", schema)
+    joint_states = _JointStates(w, robot) if layout is FEEDFORWARD else None
     arr = "[" + ",".join(["%r"] * N) + "]"
     template = "{" + ",".join(['"t":%r'] + [f'"{q}":{arr}' for q in layout.names]) + "}"
     seq = 0
     for part in chunks:
+        if joint_states is not None:
+            joint_states.add(part, seq)
         for r in part.table().tolist():
             ns = round(r[0] * 1e9)
             w.add_message(channel, log_time=ns, data=(template % tuple(r)).encode(),
                           publish_time=ns, sequence=seq)
             seq += 1
     w.add_metadata("ejnea", metadata(robot, traj, layout, extra))
-    now = time.time_ns()
-    for path in attachments:
+    urdf = robot.source.get("urdf")
+    for path in list(attachments) + ([urdf] if urdf else []):
         if isinstance(path, (str, os.PathLike)):
             p = Path(path)
-            w.add_attachment(create_time=now, log_time=now, name=p.name,
-                             media_type="application/yaml", data=p.read_bytes())
+            kind = "application/xml" if p.suffix.lower() in (".urdf", ".xml") else "application/yaml"
+            stamp = p.stat().st_mtime_ns       # the file's own time: reruns give the same bytes
+            w.add_attachment(create_time=stamp, log_time=stamp, name=p.name, media_type=kind,
+                             data=p.read_bytes())
     w.finish()
 
 

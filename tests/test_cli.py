@@ -50,8 +50,10 @@ def test_mcap_opens_with_the_mcap_reader(tmp_path, lwr_result):
     with open(out, "rb") as f:
         reader = make_reader(f)
         summary = reader.get_summary()
-        assert summary is not None and summary.statistics.message_count == 401
-        (channel,) = summary.channels.values()
+        assert summary is not None and summary.statistics.message_count == 2 * 401
+        channels = {c.topic: c for c in summary.channels.values()}
+        assert set(channels) == {"/ejnea/feedforward", "/ejnea/joint_states"}
+        channel = channels["/ejnea/feedforward"]
         schema = summary.schemas[channel.schema_id]
         assert channel.topic == "/ejnea/feedforward" and channel.message_encoding == "json"
         assert schema.encoding == "jsonschema"

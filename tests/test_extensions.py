@@ -255,3 +255,33 @@ def test_bad_extension_inputs(tmp_path, which, edit, field, fragment):
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and f": {field}: " in lines[0] and fragment in lines[0], r.stderr
     assert not out.exists()
+
+
+def test_ros2_joint_states_equal_the_json_channel(tmp_path):
+    """/ejnea/joint_states (sensor_msgs/msg/JointState, CDR) decoded by mcap-ros2-support's
+    decoder carries theta_m, theta_m', tau and the stamp t of the JSON channel."""
+    import json
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    out = tmp_path / "lwr.mcap"
+    assert cli("feedforward", LWR, LWR_TRAJ, "-o", out).exit_code == 0
+    with open(out, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        js = [c for c in summary.channels.values() if c.topic == "/ejnea/joint_states"][0]
+        assert js.message_encoding == "cdr"
+        assert summary.schemas[js.schema_id].name == "sensor_msgs/msg/JointState"
+        assert summary.schemas[js.schema_id].encoding == "ros2msg"
+        ref = [json.loads(m.data) for _, _, m in reader.iter_messages(topics=["/ejnea/feedforward"])]
+    with open(out, "rb") as f:
+        msgs = [(m, ros) for _, _, m, ros in make_reader(f, decoder_factories=[DecoderFactory()])
+                .iter_decoded_messages(topics=["/ejnea/joint_states"])]
+    assert len(msgs) == len(ref) == 401
+    for (m, ros), r in zip(msgs, ref):
+        assert list(ros.name) == [f"j{i}" for i in range(1, 8)]
+        assert ros.header.stamp.sec + ros.header.stamp.nanosec * 1e-9 == pytest.approx(r["t"], abs=1e-9)
+        assert m.log_time == m.publish_time == round(r["t"] * 1e9)
+        assert list(ros.position) == r["theta_m"]
+        assert list(ros.velocity) == r["dtheta_m"]
+        assert list(ros.effort) == r["tau"]
