@@ -47,21 +47,9 @@ def _crba_kernel(jtype, R_tree, p_tree, mass, com, inertia, Q, M):
     T, N = Q.shape
     X = np.zeros((N, 6, 6))          # ^iX_{i-1}, motion transform parent -> body i
     Ic = np.zeros((N, 6, 6))         # composite inertia of the subtree at i
-    Ib = np.zeros((N, 6, 6))         # body inertia about the joint-frame origin
     XI = np.zeros((6, 6))
     F = np.zeros(6)
     G = np.zeros(6)
-    for i in range(N):
-        c = com[i]
-        m = mass[i]
-        cx = np.array([[0.0, -c[2], c[1]], [c[2], 0.0, -c[0]], [-c[1], c[0], 0.0]])
-        for a in range(3):
-            for b in range(3):
-                cc = cx[a, 0] * cx[0, b] + cx[a, 1] * cx[1, b] + cx[a, 2] * cx[2, b]
-                Ib[i, a, b] = inertia[i, a, b] - m * cc             # Ic + m cx cx^T
-                Ib[i, a, 3 + b] = m * cx[a, b]
-                Ib[i, 3 + a, b] = -m * cx[a, b]
-            Ib[i, 3 + a, 3 + a] = m
     for t in range(T):
         for i in range(N):
             R = R_tree[i]
@@ -86,17 +74,44 @@ def _crba_kernel(jtype, R_tree, p_tree, mass, com, inertia, Q, M):
                 for b in range(3):
                     X[i, a, 3 + b] = 0.0
                     X[i, 3 + a, 3 + b] = X[i, a, b]
-            Ic[i] = Ib[i]
+            # body inertia about the joint-frame origin: [[Ic + m cx cx^T, m cx], [m cx^T, m 1]]
+            m, c = mass[i], com[i]
+            for a in range(3):
+                for b in range(3):
+                    cc = (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]) * (a == b) - c[a] * c[b]
+                    Ic[i, a, b] = inertia[i, a, b] + m * cc
+                    Ic[i, a, 3 + b] = Ic[i, 3 + a, b] = 0.0
+                    Ic[i, 3 + a, 3 + b] = m * (a == b)
+            Ic[i, 0, 4], Ic[i, 0, 5], Ic[i, 1, 5] = -m * c[2], m * c[1], -m * c[0]
+            Ic[i, 1, 3], Ic[i, 2, 3], Ic[i, 2, 4] = m * c[2], -m * c[1], m * c[0]
+            for a in range(3):
+                for b in range(3):
+                    Ic[i, 3 + b, a] = Ic[i, a, 3 + b]
         for i in range(N - 1, -1, -1):
             if i > 0:               # Ic_{i-1} += X_i^T Ic_i X_i
-                XI[:] = X[i].T @ Ic[i]
-                Ic[i - 1] += XI @ X[i]
+                for a in range(6):
+                    for b in range(6):
+                        s = 0.0
+                        for k in range(6):
+                            s += X[i, k, a] * Ic[i, k, b]
+                        XI[a, b] = s
+                for a in range(6):
+                    for b in range(6):
+                        s = 0.0
+                        for k in range(6):
+                            s += XI[a, k] * X[i, k, b]
+                        Ic[i - 1, a, b] += s
             si = 5 if jtype[i] == PRISMATIC else 2
-            F[:] = Ic[i][:, si]     # F = Ic_i S_i
+            for a in range(6):      # F = Ic_i S_i
+                F[a] = Ic[i, a, si]
             M[t, i, i] = F[si]
             j = i
             while j > 0:            # F = X_j^T F, M_ij = S_{j-1}^T F
-                G[:] = X[j].T @ F
+                for a in range(6):
+                    s = 0.0
+                    for k in range(6):
+                        s += X[j, k, a] * F[k]
+                    G[a] = s
                 F[:] = G
                 j -= 1
                 sj = 5 if jtype[j] == PRISMATIC else 2

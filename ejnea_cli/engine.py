@@ -55,7 +55,7 @@ LANES = 32   # samples processed side by side: every helper loops over them inne
 # x[k, e, l] = component e of the k-th derivative, for sample l of the block.
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _cross(a, b, out, K, L):
     """out^(k) += (a x b)^(k) = sum_j C(k, j) a^(j) x b^(k-j)   (Leibniz)."""
     for k in range(K):
@@ -68,7 +68,7 @@ def _cross(a, b, out, K, L):
                 out[k, 2, l] += c * (a[j, 0, l] * b[m, 1, l] - a[j, 1, l] * b[m, 0, l])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _cross_c(a, c, out, K, L, sign):
     """out^(k) += sign * a^(k) x c, c a constant vector (sign = -1: c x a^(k))."""
     c0, c1, c2 = sign * c[0], sign * c[1], sign * c[2]
@@ -79,7 +79,7 @@ def _cross_c(a, c, out, K, L, sign):
             out[k, 2, l] += a[k, 0, l] * c1 - a[k, 1, l] * c0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _to_child(R, c, s, x, out, y, K, L):
     """out^(k) = (E x)^(k), E = Rz(theta)^T R^T; c, s (K, L): derivatives of cos, sin theta."""
     for k in range(K):
@@ -98,7 +98,7 @@ def _to_child(R, c, s, x, out, y, K, L):
                 out[m + j, 1, l] += b * (c[j, l] * y[1, l] - s[j, l] * y[0, l])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _to_parent(R, c, s, x, out, y, K, L):
     """out^(k) = (E^T x)^(k), E^T = R Rz(theta)."""
     for k in range(K):
@@ -117,7 +117,7 @@ def _to_parent(R, c, s, x, out, y, K, L):
             out[k, 2, l] = R[2, 0] * y0 + R[2, 1] * y1 + R[2, 2] * y2
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _inertia_times(I, x, out, K, L):
     """out^(k) = I x^(k), I a constant 3x3."""
     for k in range(K):
@@ -128,7 +128,7 @@ def _inertia_times(I, x, out, K, L):
             out[k, 2, l] = I[2, 0] * x0 + I[2, 1] * x1 + I[2, 2] * x2
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _add(a, b, out, K, L, scale):
     """out^(k) = a^(k) + scale * b^(k)."""
     for k in range(K):
