@@ -32,7 +32,7 @@ QUANTITIES = (
     ("tau_diff", "tau - tau_rigid", "N m", "N"),
 )
 NAMES = tuple(q[0] for q in QUANTITIES)
-CHUNK = 20_000
+CHUNK = 10_000
 
 
 @dataclass(frozen=True, eq=False)

@@ -103,12 +103,23 @@ def units(robot, layout=FEEDFORWARD):
 
 # ---- CSV -------------------------------------------------------------------------------
 
+_ROWS = 2000    # rows formatted at a time (bounds the text held in memory)
+
+
+def _rows(table):
+    """The rows of a table as lists of Python floats, a slice at a time."""
+    for lo in range(0, len(table), _ROWS):
+        yield from table[lo:lo + _ROWS].tolist()
+
+
 def write_csv(f, chunks, N: int, names=FEEDFORWARD.names):
     """One header row, t first; '%r' gives the shortest text that round-trips a double."""
     f.write((",".join(columns(N, names)) + "\n").encode())
     row = ",".join(["%r"] * (1 + len(names) * N)) + "\n"
     for part in chunks:
-        f.write("".join(row % tuple(r) for r in part.table().tolist()).encode())
+        table = part.table()
+        for lo in range(0, len(table), _ROWS):
+            f.write("".join(row % tuple(r) for r in table[lo:lo + _ROWS].tolist()).encode())
 
 
 # ---- MCAP ------------------------------------------------------------------------------
@@ -188,7 +199,7 @@ def write_mcap(f, chunks, robot, traj, attachments=(), layout=FEEDFORWARD, extra
     for part in chunks:
         if joint_states is not None:
             joint_states.add(part, seq)
-        for r in part.table().tolist():
+        for r in _rows(part.table()):
             ns = round(r[0] * 1e9)
             w.add_message(channel, log_time=ns, data=(template % tuple(r)).encode(),
                           publish_time=ns, sequence=seq)

@@ -131,3 +131,33 @@ def test_python_dash_m_entry_point():
     p = subprocess.run([sys.executable, "-m", "ejnea_cli", "--version"], capture_output=True,
                        text=True)
     assert p.returncode == 0 and ejnea_cli.__version__ in p.stdout
+
+
+class _CountingSink:
+    def __init__(self):
+        self.bytes = 0
+
+    def write(self, b):
+        self.bytes += len(b)
+
+
+def test_long_runs_are_computed_and_written_in_bounded_memory():
+    """A 30 s run at 1 kHz streamed to CSV in chunks of 2000 samples: the text is ~60 MB
+    and a full result table ~25 MB, but peak traced memory stays at a few chunks' worth
+    (the 1-hour run of the README peaks at ~350 MB with the default chunks)."""
+    import tracemalloc
+    from ejnea_cli.nominal import feedforward_chunks
+    from ejnea_cli.outputs import write_csv
+
+    robot = ejnea_cli.load_robot(LWR)
+    traj = ejnea_cli.load_trajectory({"unit": "deg", "duration": 30.0, "sample_time": 0.001,
+                                      "start": [0] * 7, "goal": [90, -60, 45, 80, -30, 60, 90]})
+    ejnea_cli.feedforward(robot, ejnea_cli.load_trajectory(LWR_TRAJ))   # load compiled code first
+    write_csv(_CountingSink(), feedforward_chunks(robot, ejnea_cli.load_trajectory(LWR_TRAJ)), 7)
+    sink = _CountingSink()
+    tracemalloc.start()
+    write_csv(sink, feedforward_chunks(robot, traj, chunk=2000), robot.N)
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    assert sink.bytes > 50e6
+    assert peak < 20e6, f"peak {peak / 1e6:.0f} MB"
