@@ -50,6 +50,7 @@ _BINOM = np.array([[1.0, 0.0, 0.0, 0.0],
                    [1.0, 2.0, 1.0, 0.0],
                    [1.0, 3.0, 3.0, 1.0]])
 LANES = 32   # samples processed side by side: every helper loops over them innermost (SIMD)
+PARALLEL_FROM = 2048   # samples from which blocks are spread over the cores (threads cost ~0.1 s to start)
 
 # Layout: a 3-vector's derivative sequence over L lanes is an array (K, 3, L):
 # x[k, e, l] = component e of the k-th derivative, for sample l of the block.
@@ -296,7 +297,7 @@ def tau_e_derivatives(robot: Robot, qs, tip_wrench=None) -> np.ndarray:
     Q = np.ascontiguousarray(np.stack([np.asarray(x, float) for x in qs], axis=-1))
     P = Q.shape[-1] - 3
     out = np.empty(Q.shape[:2] + (P + 1,))
-    kernel = _tau_e_kernel_parallel if Q.shape[0] >= 8 * LANES else _tau_e_kernel
+    kernel = _tau_e_kernel_parallel if Q.shape[0] >= PARALLEL_FROM else _tau_e_kernel
     kernel(robot.joint_type, robot.R_tree, robot.p_tree, robot.mass, robot.com,
                   robot.inertia, robot.gravity, tip_wrench_in_last_joint(robot, tip_wrench),
                   Q, P, out)
@@ -336,7 +337,7 @@ def elastic_torques(robot: Robot, q, dq, ddq, d3q, d4q, tip_wrench=None):
 # + ... (strictly increasing; linear when there are no k3, k5, ...), and the motor
 # equation (4b) is  B theta_m'' + F theta_m' + tau_e = tau.
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _spring(k1, ks, phi):
     """psi(phi), psi'(phi), psi''(phi) for psi = k1 phi + ks[0] phi^3 + ks[1] phi^5 + ..."""
     p, d1, d2 = k1 * phi, k1, 0.0
@@ -348,7 +349,7 @@ def _spring(k1, ks, phi):
     return p, d1, d2
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _deflection(k1, ks, tau_e, dtau_e, ddtau_e):
     """phi, phi', phi'' from tau_e, tau_e', tau_e'' (seed 7-8 for a linear spring):
     phi = psi^-1(tau_e) by Newton safeguarded by bisection, phi' = tau_e' / psi'(phi),
@@ -385,7 +386,7 @@ def _deflection(k1, ks, tau_e, dtau_e, ddtau_e):
     return phi, dphi, (ddtau_e - d2 * dphi * dphi) / d1
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _motor(B, F, k1, ks, q, dq, ddq, tau_e, dtau_e, ddtau_e):
     """theta_m, theta_m', theta_m'' (9, 42) and tau (10, 43) of one joint."""
     phi, dphi, ddphi = _deflection(k1, ks, tau_e, dtau_e, ddtau_e)
