@@ -3,23 +3,35 @@
 Jobs run in a pool of long-lived worker processes (or on a Dask cluster through its
 concurrent.futures executor); each worker parses a spec file once and keeps it.
 A failing job becomes a failed row of the summary, never a crash of the batch.
+
+Ctrl-C: the workers never see a KeyboardInterrupt.  A SIGINT (the terminal sends it to
+the whole process group; the parent forwards it too) only sets a flag in a worker: its
+running job stops at the next chunk boundary, removing its temporary file, and jobs it
+has not started return at once.  The parent cancels what is queued, waits for the
+workers and raises `Interrupted`.
 """
 from __future__ import annotations
 
 import csv
 import glob
 import io
+import multiprocessing
 import os
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from dataclasses import asdict, dataclass, field
+import signal
+import threading
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from .specs import Node, SpecError, read_yaml
 
 MANIFEST_FIELDS = ("output_dir", "format", "jobs")
 JOB_FIELDS = ("robot", "trajectory")
+FORMATS = ("csv", "mcap")
 SUMMARY_COLUMNS = ("job", "robot", "trajectory", "status", "error", "samples",
                    "max_phi_deg", "peak_tau", "max_diff_pct", "output")
+CONNECT_TIMEOUT = 10.0      # s, to reach a Dask scheduler
 
 
 @dataclass(frozen=True)
@@ -30,6 +42,8 @@ class Job:
     output: str
     fmt: str
     plot_dir: str | None = None
+    entry: str = ""     # where the job comes from, e.g. 'jobs[1]' of the manifest
+    threads: int | None = None   # engine threads for this job (None: the process's setting)
 
 
 @dataclass
@@ -37,13 +51,13 @@ class JobResult:
     job: str
     robot: str
     trajectory: str
-    status: str                     # ok | failed | skipped
+    status: str                     # ok | failed | skipped (| interrupted, never reported)
     error: str = ""
     samples: int | str = ""
     max_phi_deg: float | str = ""
     peak_tau: float | str = ""
     max_diff_pct: float | str = ""
-    output: str = ""
+    output: str = ""                # the file written (empty when the job failed)
 
 
 @dataclass
@@ -53,65 +67,131 @@ class Batch:
     jobs: list = field(default_factory=list)
 
 
-def _expand(pattern: str, base: Path, node: Node, key: str):
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C during `run_batch`: `done` of `total` jobs had finished (their outputs are
+    complete; nothing half-written is left)."""
+
+    def __init__(self, done, total):
+        super().__init__(f"interrupted after {done} of {total} jobs")
+        self.done, self.total = done, total
+
+
+# ---- the manifest -----------------------------------------------------------------------
+
+def _expand(pattern: str, base: Path, node: Node, key: str, exclude=()):
     full = pattern if os.path.isabs(pattern) else str(base / pattern)
-    matches = sorted(glob.glob(full)) if glob.has_magic(full) else [full]
+    if not glob.has_magic(full):
+        return [full]                   # a missing plain file is a failed job, not an error
+    matches = [m for m in sorted(glob.glob(full, recursive=True))
+               if os.path.isfile(m) and os.path.realpath(m) not in exclude]
     if not matches:
         raise node.error(key, f"'{pattern}' matches no file")
     return matches
 
 
-def load_manifest(path) -> Batch:
+def load_manifest(path, plot=False) -> Batch:
     """The manifest's jobs: `robot` and `trajectory` may be globs relative to the
-    manifest; each entry expands to all pairs."""
+    manifest (`**` recursive); each entry expands to all its pairs.  Raises SpecError,
+    naming the manifest entry, for a bad manifest."""
     data, source, base = read_yaml(path, "manifest")
     top = Node(data, source)
     top.check_keys(MANIFEST_FIELDS, required=("output_dir", "jobs"))
     fmt = data.get("format", "csv")
-    if fmt not in ("csv", "mcap"):
+    if not isinstance(fmt, str) or fmt.lower() not in FORMATS:
         raise top.error("format", f"unknown format {fmt!r} (valid: csv, mcap)")
-    out_dir = Path(top.string("output_dir"))
+    fmt = fmt.lower()
+    raw_dir = top.string("output_dir")
+    out_dir = Path(raw_dir)
     out_dir = out_dir if out_dir.is_absolute() else base / out_dir
+    if out_dir.exists() and not out_dir.is_dir():
+        raise top.error("output_dir", f"'{raw_dir}' exists and is not a directory")
+    itself = {os.path.realpath(path)} if isinstance(path, (str, os.PathLike)) else set()
     pairs = []
-    for entry in top.list("jobs"):
+    for i, entry in enumerate(top.list("jobs")):
         entry.check_keys(JOB_FIELDS, required=JOB_FIELDS)
-        robots = _expand(entry.string("robot"), base, entry, "robot")
-        trajs = _expand(entry.string("trajectory"), base, entry, "trajectory")
-        pairs += [(r, t) for r in robots for t in trajs]
-    return plan(pairs, out_dir, fmt)
+        robots = _expand(entry.string("robot"), base, entry, "robot", itself)
+        trajs = _expand(entry.string("trajectory"), base, entry, "trajectory", itself)
+        pairs += [(r, t, f"jobs[{i}]") for r in robots for t in trajs]
+    return plan(pairs, out_dir, fmt, plot, source)
 
 
-def plan(pairs, output_dir, fmt, plot=False) -> Batch:
-    """Jobs for (robot, trajectory) pairs, named <robot stem>__<trajectory stem>."""
+def plan(pairs, output_dir, fmt, plot=False, source="batch") -> Batch:
+    """Jobs for (robot, trajectory[, entry]) pairs, named <robot stem>__<trajectory stem>.
+    The same pair twice is one job; two different pairs with one name are an error."""
     output_dir = Path(output_dir)
-    jobs, seen = [], set()
-    for r, t in pairs:
+    jobs, seen = [], {}
+    for pair in pairs:
+        r, t, entry = (tuple(pair) + ("",))[:3]
         name = f"{Path(r).stem}__{Path(t).stem}"
+        key = (os.path.realpath(r), os.path.realpath(t))
         if name in seen:
-            continue
-        seen.add(name)
-        jobs.append(Job(name, str(r), str(t), str(output_dir / f"{name}.{fmt}"), fmt,
-                        str(output_dir / name) if plot else None))
+            if seen[name][0] == key:
+                continue
+            other = seen[name][1]
+            raise SpecError(source, entry or None,
+                            f"robot '{r}' with trajectory '{t}' gives the output name "
+                            f"'{name}' like {other.entry or 'the job of'} robot "
+                            f"'{other.robot}' with trajectory '{other.trajectory}'; "
+                            "rename one of the files")
+        job = Job(name, str(r), str(t), str(output_dir / f"{name}.{fmt}"), fmt,
+                  str(output_dir / name) if plot else None, entry)
+        seen[name] = (key, job)
+        jobs.append(job)
     return Batch(output_dir, fmt, jobs)
 
 
 # ---- one job, in a worker ---------------------------------------------------------------
 
 _SPECS = {}
+_STOP = False           # set by SIGINT in a pool worker
+
+
+class _Stopped(Exception):
+    pass
+
+
+def _stamp(path):
+    st = os.stat(path)
+    return st.st_mtime_ns, st.st_size
 
 
 def _cached(loader, path):
-    """Parse each spec file once per worker (re-read if the file changed)."""
-    st = os.stat(path)
-    key = (loader.__name__, os.path.abspath(path), st.st_mtime_ns, st.st_size)
-    if key not in _SPECS:
-        _SPECS[key] = loader(path)
-    return _SPECS[key]
+    """Parse each spec file once per worker; parse it again if it, or a file it names
+    (a robot's URDF), has changed since (a cluster's workers outlive a batch)."""
+    key = (loader.__name__, os.path.abspath(path))
+    hit = _SPECS.get(key)
+    if hit is not None:
+        spec, deps = hit
+        try:
+            if all(_stamp(p) == s for p, s in deps):
+                return spec
+        except OSError:
+            pass
+    stamp = _stamp(path)
+    spec = loader(path)
+    deps = [(path, stamp)]
+    extra = getattr(spec, "source", {}).get("urdf")
+    if isinstance(extra, (str, os.PathLike)):
+        deps.append((extra, _stamp(extra)))
+    if len(_SPECS) >= 4096:
+        _SPECS.clear()
+    _SPECS[key] = (spec, deps)
+    return spec
+
+
+def _stoppable(chunks):
+    for part in chunks:
+        if _STOP:
+            raise _Stopped
+        yield part
+    if _STOP:
+        raise _Stopped
 
 
 def feedforward_to_file(robot, traj, output, fmt, attachments=(), plot_dir=None):
-    """Compute the feedforward of `robot` along `traj`, write it atomically to `output`
-    and, if asked, draw the figures; returns the run's Summary."""
+    """What `ejnea feedforward ROBOT TRAJ -o OUTPUT [--plot PLOT_DIR]` does: compute the
+    feedforward of `robot` along `traj`, write it atomically to `output` (the same bytes)
+    and, if asked, draw the figures into `plot_dir`; returns the run's Summary."""
     from .nominal import Summary, feedforward_chunks
     from .outputs import write_result
     from .specs import check_pair
@@ -119,21 +199,25 @@ def feedforward_to_file(robot, traj, output, fmt, attachments=(), plot_dir=None)
     check_pair(robot, traj)
     summary = Summary(robot)
     chunks = summary.watch(feedforward_chunks(robot, traj))
-    keep = []
     if plot_dir is not None:
-        chunks = _keeping(chunks, keep)
-    write_result(output, fmt, chunks, robot, traj, attachments)
+        from . import plot as plotting
+        plotting.target(plot_dir)               # a bad plot target fails before computing
+        collected = plotting.Collector(traj.num_samples)
+        chunks = collected.watch(chunks)
+    write_result(output, fmt, _stoppable(chunks), robot, traj, attachments)
     if plot_dir is not None:
-        from .nominal import FeedforwardResult
-        from .plot import plot_result
-        plot_result(FeedforwardResult.concatenate(keep), robot, traj, plot_dir)
+        t, series = collected.result()
+        plotting.save(plotting.figures(t, series, plotting.meta_for(robot, traj)), plot_dir)
     return summary
 
 
-def _keeping(chunks, keep):
-    for part in chunks:
-        keep.append(part)
-        yield part
+def _figure_names():
+    from . import plot as plotting
+    return [f"{spec.stem}.png" for spec in plotting.FIGURES]
+
+
+def _sig(x) -> float:
+    return float(f"{x:.7g}")
 
 
 def run_job(job: Job) -> JobResult:
@@ -141,12 +225,19 @@ def run_job(job: Job) -> JobResult:
     from .outputs import OutputError
     from .specs import load_robot, load_trajectory
 
-    res = JobResult(job.name, job.robot, job.trajectory, "failed", output=job.output)
+    res = JobResult(job.name, job.robot, job.trajectory, "failed")
+    if _STOP:
+        res.status = "interrupted"
+        return res
     try:
         robot = _cached(load_robot, job.robot)
         traj = _cached(load_trajectory, job.trajectory)
-        s = feedforward_to_file(robot, traj, job.output, job.fmt, (job.robot, job.trajectory),
-                                job.plot_dir)
+        with _engine_threads(job.threads):
+            s = feedforward_to_file(robot, traj, job.output, job.fmt,
+                                    (job.robot, job.trajectory), job.plot_dir)
+    except _Stopped:
+        res.status = "interrupted"
+        return res
     except FileNotFoundError as e:
         res.error = f"{e.filename}: no such file"
     except (SpecError, OutputError, OSError, ValueError) as e:
@@ -154,72 +245,222 @@ def run_job(job: Job) -> JobResult:
     except Exception as e:  # a bug must not take the batch down; report it in the row
         res.error = f"internal error: {type(e).__name__}: {e}"
     else:
-        res.status, res.samples = "ok", s.samples
-        res.max_phi_deg = round(s.max_phi_deg, 6)
-        res.peak_tau = round(float(s.peak_tau.max()), 6)
-        res.max_diff_pct = round(s.diff_percent, 6)
+        res.status, res.samples, res.output = "ok", s.samples, job.output
+        res.max_phi_deg = _sig(s.max_phi_deg)
+        res.peak_tau = _sig(float(s.peak_tau.max()))
+        res.max_diff_pct = _sig(s.diff_percent)
+        return res
+    if job.entry:
+        res.error = f"{job.entry}: {res.error}"
     return res
 
 
-def _warm_up():
-    """Worker initializer: load the compiled engine once per worker."""
+@contextmanager
+def _engine_threads(n):
+    """Run the engine's parallel kernel on at most n threads here (numba's setting is
+    per thread; restored afterwards)."""
+    if n is None:
+        yield
+        return
+    import numba
+    old = numba.get_num_threads()
+    numba.set_num_threads(max(1, min(n, numba.config.NUMBA_NUM_THREADS)))
+    try:
+        yield
+    finally:
+        numba.set_num_threads(old)
+
+
+def _on_sigint(signum, frame):
+    global _STOP
+    _STOP = True
+
+
+def _worker_init(threads=1):
+    """Pool worker initializer: SIGINT only sets the stop flag (no KeyboardInterrupt, no
+    traceback); the engine's parallel kernel gets `threads` threads (the engine spreads
+    a trajectory's samples over the cores itself: workers x threads must not exceed the
+    cores, or the threads oversubscribe them and a batch runs several times slower); the
+    compiled engine is loaded once."""
+    signal.signal(signal.SIGINT, _on_sigint)
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    import numba
+    numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
     from . import engine  # noqa: F401
+
+
+class _SigintDeferred:
+    """While the pool starts its workers, a Ctrl-C is held back and raised as
+    KeyboardInterrupt when the block ends (not in the middle of starting a process, which
+    would leave an orphaned worker).  SIGINT is also blocked in this thread, so the
+    workers (which inherit the signal mask) start with it blocked until `_worker_init` has
+    installed their handler (another thread of this process, e.g. a BLAS thread, may still
+    take the signal: hence the handler)."""
+
+    def __enter__(self):
+        self.caught, self.handler, self.mask = False, None, None
+        if threading.current_thread() is not threading.main_thread():
+            return self
+        self.handler = signal.getsignal(signal.SIGINT)
+        if self.handler in (signal.SIG_IGN, None):
+            self.handler = None
+            return self
+        signal.signal(signal.SIGINT, self._hold)
+        if hasattr(signal, "pthread_sigmask"):
+            self.mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        return self
+
+    def _hold(self, signum, frame):
+        self.caught = True
+
+    def __exit__(self, exc_type, exc, tb):
+        if self.handler is not None:
+            signal.signal(signal.SIGINT, self.handler)
+        if self.mask is not None:
+            signal.pthread_sigmask(signal.SIG_SETMASK, self.mask)
+        if self.caught and exc_type is None:
+            raise KeyboardInterrupt
+        return False
 
 
 # ---- the batch ---------------------------------------------------------------------------
 
-def run_batch(batch: Batch, workers=None, scheduler=None, skip_existing=False, progress=None):
-    """Run every job; returns the JobResults in job order.  `progress(result, done, total)`
-    is called as each job finishes."""
+def default_workers() -> int:
+    """The cores this process may use."""
+    try:
+        return len(os.sched_getaffinity(0)) or 1
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def is_done(job: Job) -> bool:
+    """The job's output exists (and, if it draws figures, every figure file)."""
+    if not os.path.isfile(job.output):
+        return False
+    return job.plot_dir is None or all(os.path.isfile(os.path.join(job.plot_dir, f))
+                                       for f in _figure_names())
+
+
+def run_batch(batch: Batch, workers=None, scheduler=None, skip_existing=False, progress=None,
+              connect_timeout=CONNECT_TIMEOUT):
+    """Run every job of `batch` on `workers` local processes (default: the cores), or on
+    the Dask scheduler at `scheduler`; returns the JobResults in job order.
+    `progress(result, done, total)` is called as each job finishes.  Ctrl-C raises
+    `Interrupted` after the workers have stopped.  The local workers are started with
+    multiprocessing's 'spawn' method, so a script calling this needs the usual
+    `if __name__ == "__main__":` guard."""
     results = {}
     todo = []
     for job in batch.jobs:
-        if skip_existing and os.path.exists(job.output):
+        if skip_existing and is_done(job):
             results[job.name] = JobResult(job.name, job.robot, job.trajectory, "skipped",
                                           output=job.output)
         else:
             todo.append(job)
-    total, done = len(batch.jobs), len(results)
-    for r in results.values():
+    total, done = len(batch.jobs), 0
+    for r in list(results.values()):
+        done += 1
         if progress:
             progress(r, done, total)
-    if todo:
-        executor, client = _executor(workers, scheduler, len(todo))
-        try:
-            pending = {executor.submit(run_job, job) for job in todo}
-            while pending:
-                finished, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in finished:
-                    r = fut.result()
-                    results[r.job] = r
-                    done += 1
-                    if progress:
-                        progress(r, done, total)
-        except BaseException:
-            for fut in pending:
-                fut.cancel()
-            executor.shutdown(wait=True, cancel_futures=True)
-            raise
-        finally:
-            executor.shutdown(wait=True)
-            if client is not None:
-                client.close()
+    if not todo:
+        return [results[j.name] for j in batch.jobs]
+    executor = client = None
+    futures = {}
+    try:
+        executor, client = _executor(workers, scheduler, len(todo), connect_timeout)
+        with _SigintDeferred():
+            for job in todo:
+                # a cluster's workers have their own working directory, and their
+                # threads are the parallelism: one engine thread per job
+                sent = replace(_absolute(job), threads=1) if client is not None else job
+                futures[executor.submit(run_job, sent)] = job
+        for fut in as_completed(futures):
+            r = _outcome(fut, futures[fut])
+            if r.status == "interrupted":       # a worker got the Ctrl-C first
+                raise KeyboardInterrupt
+            results[r.job] = r
+            done += 1
+            if progress:
+                progress(r, done, total)
+    except KeyboardInterrupt:
+        _stop(executor, client, futures)
+        raise Interrupted(done, total) from None
+    except BaseException:
+        _stop(executor, client, futures)
+        raise
+    else:
+        _close(executor, client)
     return [results[j.name] for j in batch.jobs]
 
 
-def _executor(workers, scheduler, njobs):
+def _absolute(job: Job) -> Job:
+    a = os.path.abspath
+    return replace(job, robot=a(job.robot), trajectory=a(job.trajectory), output=a(job.output),
+                   plot_dir=a(job.plot_dir) if job.plot_dir else None)
+
+
+def _outcome(fut, job: Job) -> JobResult:
+    """The job's result as the parent reports it (its paths as the parent names them)."""
+    try:
+        r = fut.result()
+    except Exception as e:      # the worker died, or the cluster lost the task
+        r = JobResult(job.name, job.robot, job.trajectory, "failed",
+                      error=f"{job.entry + ': ' if job.entry else ''}worker failed: "
+                            f"{type(e).__name__}: {e}".rstrip(": "))
+    r.robot, r.trajectory = job.robot, job.trajectory
+    r.output = job.output if r.status == "ok" else ""
+    return r
+
+
+def _stop(executor, client, futures):
+    """Cancel what has not started, tell the workers to stop, wait for them."""
+    if executor is None:
+        return
+    try:
+        for fut in futures:
+            fut.cancel()
+        if client is None:
+            procs = getattr(executor, "_processes", None) or {}
+            for p in list(procs.values()):
+                try:
+                    os.kill(p.pid, signal.SIGINT)
+                except (OSError, AttributeError):
+                    pass
+            executor.shutdown(wait=True, cancel_futures=True)
+        else:
+            executor.shutdown(wait=False)           # cancels the cluster's tasks
+            client.close()
+    except KeyboardInterrupt:       # a second Ctrl-C while stopping: stop waiting
+        pass
+
+
+def _close(executor, client):
+    executor.shutdown(wait=True)
+    if client is not None:
+        client.close()
+
+
+def _executor(workers, scheduler, njobs, connect_timeout=CONNECT_TIMEOUT):
     if scheduler:
         try:
             from distributed import Client
         except ImportError:
-            raise SpecError("--scheduler", None, "needs the 'dask' extra: pip install 'ejnea-cli[dask]'") from None
+            raise SpecError("--scheduler", None,
+                            "needs the 'dask' extra: pip install 'ejnea-cli[dask]'") from None
         try:
-            client = Client(scheduler, timeout="10s")
+            client = Client(scheduler, timeout=connect_timeout, set_as_default=False)
         except Exception as e:
-            raise SpecError("--scheduler", None, f"cannot connect to {scheduler}: {e}") from None
+            text = " ".join(str(e).split()) or type(e).__name__
+            raise SpecError("--scheduler", None, f"cannot connect to {scheduler}: {text}") from None
         return client.get_executor(pure=False), client
-    n = max(1, min(workers or os.cpu_count() or 1, njobs))
-    return ProcessPoolExecutor(max_workers=n, initializer=_warm_up), None
+    cores = default_workers()
+    n = max(1, min(workers or cores, njobs))
+    # 'spawn': fresh worker interpreters; forking a process that has run the engine's
+    # OpenMP kernel (or holds other threads, e.g. a notebook's) can abort or deadlock
+    ctx = multiprocessing.get_context("spawn")
+    return ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_worker_init,
+                               initargs=(max(1, cores // n),)), None
 
 
 def write_summary(path, results):
@@ -230,18 +471,20 @@ def write_summary(path, results):
     w = csv.DictWriter(buf, fieldnames=SUMMARY_COLUMNS, lineterminator="\n")
     w.writeheader()
     for r in results:
-        w.writerow(asdict(r))
+        w.writerow({k: v for k, v in asdict(r).items() if k in SUMMARY_COLUMNS})
     with atomic_file(path) as f:
         f.write(buf.getvalue().encode())
 
 
 def summary_table(results) -> str:
     """A plain-text table of the results, for the terminal."""
+    def num(x, spec):
+        return format(x, spec) if isinstance(x, (int, float)) else str(x)
+
     rows = [("job", "status", "samples", "max|phi| deg", "peak|tau|", "max diff %")]
     for r in results:
-        fmt = lambda x, spec: format(x, spec) if isinstance(x, (int, float)) else str(x)
-        rows.append((r.job, r.status, str(r.samples), fmt(r.max_phi_deg, ".3f"),
-                     fmt(r.peak_tau, ".4g"), fmt(r.max_diff_pct, ".3f")))
+        rows.append((r.job, r.status, str(r.samples), num(r.max_phi_deg, ".3f"),
+                     num(r.peak_tau, ".4g"), num(r.max_diff_pct, ".3f")))
     widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
     lines = ["  ".join(c.ljust(w) for c, w in zip(row, widths)).rstrip() for row in rows]
     return "\n".join(lines)
