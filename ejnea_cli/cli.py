@@ -9,6 +9,7 @@ import sys
 import click
 
 from . import __version__
+from .errors import OutputError, SpecError
 
 
 def _fail(message, code=1):
@@ -20,8 +21,6 @@ def reports_errors(fn):
     """Turn input and output errors into one line on stderr and exit status 1."""
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
-        from .outputs import OutputError
-        from .specs import SpecError
         try:
             return fn(*args, **kwargs)
         except (SpecError, OutputError) as e:
@@ -52,7 +51,7 @@ class OneLineErrors(click.Group):
         except click.ClickException as e:
             _fail(e.format_message(), e.exit_code)
         except click.Abort:
-            _fail("aborted", 1)
+            _fail("interrupted", 130)
         sys.exit(rv if isinstance(rv, int) else 0)
 
 

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from . import __version__
+from .errors import OutputError
 from .nominal import QUANTITIES
 
 FORMATS = ("csv", "mcap")
@@ -41,9 +42,6 @@ def tracking_layout():
     from .control import TRACK_QUANTITIES
     return Layout("track", "/ejnea/track", "ejnea.Track", TRACK_QUANTITIES)
 
-
-class OutputError(ValueError):
-    """A bad output path or format: names the path."""
 
 
 def output_format(path, fmt=None) -> str:

@@ -15,16 +15,9 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from .errors import SpecError
 from .model import PRISMATIC, REVOLUTE, DEFAULT_GRAVITY, Robot, from_dh, with_payload
 from .trajectory import Trajectory
-
-
-class SpecError(ValueError):
-    """A bad input: names the file and the field."""
-
-    def __init__(self, source, field, message):
-        self.source, self.field, self.message = str(source), field, message
-        super().__init__(f"{self.source}: {field}: {message}" if field else f"{self.source}: {message}")
 
 
 # ---- reading ---------------------------------------------------------------------------
