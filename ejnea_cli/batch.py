@@ -79,9 +79,10 @@ class Interrupted(KeyboardInterrupt):
 # ---- the manifest -----------------------------------------------------------------------
 
 def _expand(pattern: str, base: Path, node: Node, key: str, exclude=()):
-    full = pattern if os.path.isabs(pattern) else str(base / pattern)
-    if not glob.has_magic(full):
-        return [full]                   # a missing plain file is a failed job, not an error
+    full = pattern if os.path.isabs(pattern) else os.path.join(glob.escape(str(base)), pattern)
+    if not glob.has_magic(pattern):
+        return [pattern if os.path.isabs(pattern) else str(base / pattern)]   # a missing
+        # plain file is a failed job, not an error
     matches = [m for m in sorted(glob.glob(full, recursive=True))
                if os.path.isfile(m) and os.path.realpath(m) not in exclude]
     if not matches:
@@ -207,7 +208,8 @@ def feedforward_to_file(robot, traj, output, fmt, attachments=(), plot_dir=None)
     write_result(output, fmt, _stoppable(chunks), robot, traj, attachments)
     if plot_dir is not None:
         t, series = collected.result()
-        plotting.save(plotting.figures(t, series, plotting.meta_for(robot, traj)), plot_dir)
+        summary.figures = plotting.save(plotting.figures(t, series, plotting.meta_for(robot, traj)),
+                                        plot_dir)
     return summary
 
 

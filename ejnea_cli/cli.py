@@ -76,27 +76,16 @@ def main():
 def feedforward(robot, trajectory, output, fmt, plot_to):
     """Nominal motor torque tau_d, motor positions, deflections and the rigid-vs-elastic
     torque difference of ROBOT along TRAJECTORY (both YAML specs)."""
-    from .nominal import Summary, feedforward_chunks
-    from .outputs import output_format, write_result
-    from .specs import check_pair, load_robot, load_trajectory
+    from .batch import feedforward_to_file
+    from .outputs import output_format
+    from .specs import load_robot, load_trajectory
 
     fmt = output_format(output, fmt)
     rob, traj = load_robot(robot), load_trajectory(trajectory)
-    check_pair(rob, traj)
-    summary = Summary(rob)
-    chunks = summary.watch(feedforward_chunks(rob, traj))
-    if plot_to:
-        from . import plot as plotting
-        plotting.target(plot_to)                  # a bad plot target fails before computing
-        collected = plotting.Collector(traj.num_samples)   # decimated to <= ~20000 points
-        chunks = collected.watch(chunks)
-    write_result(output, fmt, chunks, rob, traj,
-                 attachments=(robot, trajectory))
+    summary = feedforward_to_file(rob, traj, output, fmt, (robot, trajectory), plot_to)
     click.echo(f"wrote {output}: {summary.line()}")
     if plot_to:
-        t, series = collected.result()
-        written = plotting.save(plotting.figures(t, series, plotting.meta_for(rob, traj)), plot_to)
-        click.echo(_wrote_figures(written, plot_to))
+        click.echo(_wrote_figures(summary.figures, plot_to))
 
 
 @main.command()
@@ -153,6 +142,9 @@ def validate(files):
             click.echo(describe(load_any(path), path))
         except SpecError as e:
             click.echo(f"error: {e}", err=True)
+            failed += 1
+        except Exception as e:  # a bug: one line for this file, then the others
+            click.echo(f"error: {path}: internal error: {type(e).__name__}: {e}", err=True)
             failed += 1
     if failed:
         sys.exit(1)
@@ -273,6 +265,15 @@ def _tracking_inputs(robot, trajectory, plant):
     return rob, traj, plant_rob
 
 
+def _check_step(max_step, period):
+    """A positive RK4 step, and at most a million of them per sample (or control) period."""
+    if not max_step > 0:
+        raise click.BadParameter(f"must be > 0, got {max_step:g}", param_hint="--max-step")
+    if period / max_step > 1e6:
+        raise click.BadParameter(f"{max_step:g} s gives more than 1e6 RK4 steps per "
+                                 f"{period:g} s period", param_hint="--max-step")
+
+
 def _write_tracking(output, fmt, res, rob, traj, inputs, extra):
     from .outputs import tracking_layout, write_result
 
@@ -323,14 +324,20 @@ def track(robot, trajectory, output, fmt, plant, max_step, poles, gains_file, in
     fmt = output_format(output, fmt)
     if poles is not None and gains_file:
         raise click.UsageError("give --poles or --gains, not both")
-    if poles is not None and not poles > 0:
-        raise click.BadParameter(f"must be > 0, got {poles:g}", param_hint="--poles")
-    if not max_step > 0:
-        raise click.BadParameter(f"must be > 0, got {max_step:g}", param_hint="--max-step")
+    if poles is not None and not 0 < poles <= 1e4:
+        raise click.BadParameter(f"must be > 0 and at most 1e4 (1/s), got {poles:g}",
+                                 param_hint="--poles")
+    if not np.isfinite(initial_error):
+        raise click.BadParameter(f"must be finite, got {initial_error}",
+                                 param_hint="--initial-error")
     rob, traj, plant_rob = _tracking_inputs(robot, trajectory, plant)
+    _check_step(max_step, control_period or traj.sample_time)
     gains = load_gains(gains_file, rob.N) if gains_file else Gains.from_poles(poles or 20.0, rob.N)
     if control_period is not None:
         ratio = traj.sample_time / control_period if control_period > 0 else 0.0
+        if ratio > 1e6:
+            raise click.BadParameter(f"{control_period:g} s is more than 1e6 periods per "
+                                     "sample", param_hint="--control-period")
         if not control_period > 0 or abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
             raise click.BadParameter(f"{control_period:g} s does not divide the sample time "
                                      f"{traj.sample_time:g} s", param_hint="--control-period")
@@ -357,9 +364,8 @@ def simulate(robot, trajectory, output, fmt, plant, max_step):
     from .outputs import output_format
 
     fmt = output_format(output, fmt)
-    if not max_step > 0:
-        raise click.BadParameter(f"must be > 0, got {max_step:g}", param_hint="--max-step")
     rob, traj, plant_rob = _tracking_inputs(robot, trajectory, plant)
+    _check_step(max_step, traj.sample_time)
     res = run(rob, traj, None, 0.0, None, plant_rob, max_step)
     extra = {"mode": "open loop", "integration_step": res.step, "plant": plant or robot}
     _write_tracking(output, fmt, res, rob, traj, (robot, trajectory), extra)

@@ -439,7 +439,7 @@ class TrackResult:
 def integration_step(sample_time, control_period=None, max_step=MAX_STEP):
     """RK4 step h <= max_step dividing the control period (or else the sample time)."""
     base = control_period or sample_time
-    return base / int(np.ceil(base / max_step - 1e-9))
+    return base / max(1, int(np.ceil(base / max_step - 1e-9)))
 
 
 def initial_state(plant: Robot, traj, initial_error=0.0):
@@ -496,7 +496,7 @@ def run(robot: Robot, traj, gains=None, initial_error=0.0, control_period=None, 
     tau = np.empty(robot.N)
     ff = ejnea(robot, *des, traj.tip_wrench)[0] if mode == 1 else np.zeros(robot.N)
     _torque(mode, ctrl_m, plant_m, g, x, np.ascontiguousarray(des[:, 0]), ff, tau)
-    taus[-1] = tau if not hold else taus[-2]
+    taus[-1] = tau           # t_end is a sampling instant too
     t = traj.sample_times()
     N = robot.N
     q_d = traj.evaluate(t, scale)[0]

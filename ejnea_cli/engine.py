@@ -388,22 +388,23 @@ def _deflection(k1, ks, tau_e, dtau_e, ddtau_e):
 
 @njit(cache=True, inline="always")
 def _motor(B, F, k1, ks, q, dq, ddq, tau_e, dtau_e, ddtau_e):
-    """theta_m, theta_m', theta_m'' (9, 42) and tau (10, 43) of one joint."""
+    """theta_m, theta_m', theta_m'' (9, 42), tau (10, 43) and phi of one joint."""
     phi, dphi, ddphi = _deflection(k1, ks, tau_e, dtau_e, ddtau_e)
     dtheta_m = dq + dphi
     ddtheta_m = ddq + ddphi
-    return q + phi, dtheta_m, ddtheta_m, B * ddtheta_m + F * dtheta_m + tau_e
+    return q + phi, dtheta_m, ddtheta_m, B * ddtheta_m + F * dtheta_m + tau_e, phi
 
 
 @njit(cache=True)
 def _motor_layer_kernel(B, F, K, ks, q, dq, ddq, tau_e, dtau_e, ddtau_e, out):
-    """out[0..3] = theta_m, theta_m', theta_m'', tau for (T, N) series."""
+    """out[0..4] = theta_m, theta_m', theta_m'', tau, phi for (T, N) series."""
     T, N = q.shape
     for t in range(T):
         for i in range(N):
-            th, dth, ddth, tau = _motor(B[i], F[i], K[i], ks[i], q[t, i], dq[t, i], ddq[t, i],
-                                        tau_e[t, i], dtau_e[t, i], ddtau_e[t, i])
+            th, dth, ddth, tau, phi = _motor(B[i], F[i], K[i], ks[i], q[t, i], dq[t, i],
+                                             ddq[t, i], tau_e[t, i], dtau_e[t, i], ddtau_e[t, i])
             out[0, t, i], out[1, t, i], out[2, t, i], out[3, t, i] = th, dth, ddth, tau
+            out[4, t, i] = phi
 
 
 def spring_torque(robot: Robot, phi) -> np.ndarray:
@@ -415,14 +416,20 @@ def spring_torque(robot: Robot, phi) -> np.ndarray:
     return tau
 
 
-def motor_layer(robot: Robot, q, dq, ddq, tau_e, dtau_e, ddtau_e):
-    """Motor side (7)-(10), (42)-(43): theta_m, theta_m', theta_m'' and tau, shaped like q."""
+def motor_side(robot: Robot, q, dq, ddq, tau_e, dtau_e, ddtau_e):
+    """Motor side (7)-(10), (42)-(43): theta_m, theta_m', theta_m'', tau and the
+    deflection phi (from tau_e, without the cancellation of theta_m - q), shaped like q."""
     arrs = [np.ascontiguousarray(np.atleast_2d(np.asarray(x, float)))
             for x in (q, dq, ddq, tau_e, dtau_e, ddtau_e)]
-    out = np.empty((4,) + arrs[0].shape)
+    out = np.empty((5,) + arrs[0].shape)
     _motor_layer_kernel(robot.B, robot.F, robot.K, robot.spring, *arrs, out)
     single = np.ndim(q) == 1
     return tuple(x[0] if single else x for x in out)
+
+
+def motor_layer(robot: Robot, q, dq, ddq, tau_e, dtau_e, ddtau_e):
+    """Motor side (7)-(10), (42)-(43): theta_m, theta_m', theta_m'' and tau, shaped like q."""
+    return motor_side(robot, q, dq, ddq, tau_e, dtau_e, ddtau_e)[:4]
 
 
 @njit(cache=True)

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .engine import motor_layer, tau_e_derivatives
+from .engine import motor_side, tau_e_derivatives
 from .model import Robot
 from .trajectory import Trajectory
 
@@ -70,20 +70,31 @@ def feedforward_at(robot: Robot, t, qs, tip_wrench=None) -> FeedforwardResult:
     """The result at times t (T,) for link motion qs = (q, q', q'', q''', q'''') (5, T, N), SI."""
     q, dq, ddq, d3q, d4q = qs
     tau_e, dtau_e, ddtau_e = tau_e_derivatives(robot, qs, tip_wrench)
-    theta_m, dtheta_m, ddtheta_m, tau = motor_layer(robot, q, dq, ddq, tau_e, dtau_e, ddtau_e)
+    theta_m, dtheta_m, ddtheta_m, tau, phi = motor_side(robot, q, dq, ddq, tau_e, dtau_e, ddtau_e)
     tau_rigid = tau_e + robot.B * ddq + robot.F * dq                       # (2)
     return FeedforwardResult(t=t, q=q, dq=dq, ddq=ddq, d3q=d3q, d4q=d4q, tau=tau,
                              theta_m=theta_m, dtheta_m=dtheta_m, ddtheta_m=ddtheta_m,
-                             phi=theta_m - q, tau_e=tau_e, dtau_e=dtau_e, ddtau_e=ddtau_e,
+                             phi=phi, tau_e=tau_e, dtau_e=dtau_e, ddtau_e=ddtau_e,
                              tau_rigid=tau_rigid, tau_diff=tau - tau_rigid)
 
 
 def feedforward_chunks(robot: Robot, trajectory: Trajectory, chunk: int = CHUNK):
     """Yield FeedforwardResult pieces of at most `chunk` samples, in time order."""
+    from .specs import SpecError, check_pair
+
+    check_pair(robot, trajectory)
     scale = trajectory.si_scale(robot)
     for start in range(0, trajectory.num_samples, chunk):
         t = trajectory.sample_times(start, start + chunk)
-        yield feedforward_at(robot, t, trajectory.evaluate(t, scale), trajectory.tip_wrench)
+        with np.errstate(all="ignore"):
+            part = feedforward_at(robot, t, trajectory.evaluate(t, scale), trajectory.tip_wrench)
+        bad = [n for n in NAMES if not np.isfinite(getattr(part, n)).all()]
+        if bad:   # overflow from extreme values: refuse, so no nan/inf reaches a file
+            k = np.flatnonzero(~np.isfinite(getattr(part, bad[0])).all(axis=1))[0]
+            raise SpecError(trajectory.source.get("file", "<trajectory>"), None,
+                            f"{bad[0]} is not finite at t = {t[k]:g} s (values too large "
+                            "or segments too short for double precision)")
+        yield part
 
 
 def feedforward(robot: Robot, trajectory: Trajectory) -> FeedforwardResult:
@@ -123,6 +134,10 @@ class Summary:
         return float(100.0 * self.max_diff.max() / peak) if peak > 0 else 0.0
 
     def line(self) -> str:
-        return (f"{self.samples} samples, {self.robot.N} joints; largest |phi| "
-                f"{self.max_phi_deg:.3g} deg, peak |tau| {self.peak_tau.max():.4g}, "
+        pr = self.robot.prismatic
+        phi = f"{self.max_phi_deg:.3g} deg" if (~pr).any() else ""
+        if pr.any():
+            phi += (", " if phi else "") + f"{1e3 * self.max_phi[pr].max():.3g} mm (prismatic)"
+        return (f"{self.samples} samples, {self.robot.N} joints; largest |phi| {phi}, "
+                f"peak |tau| {self.peak_tau.max():.4g}, "
                 f"largest |tau - tau_rigid| {self.diff_percent:.3g} % of peak |tau|")

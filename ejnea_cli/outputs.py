@@ -71,7 +71,7 @@ def atomic_file(path):
     try:
         with os.fdopen(fd, "wb") as f:
             yield f
-        os.chmod(tmp, 0o666 & ~_umask())
+        os.chmod(tmp, 0o666 & ~_UMASK)
         os.replace(tmp, path)
     except BaseException as e:
         try:
@@ -83,10 +83,13 @@ def atomic_file(path):
         raise
 
 
-def _umask():
+def _read_umask():
     mask = os.umask(0)
     os.umask(mask)
     return mask
+
+
+_UMASK = _read_umask()   # once, at import: os.umask is process-wide (threads)
 
 
 def columns(N: int, names):
@@ -136,8 +139,9 @@ def message_schema(robot, layout=FEEDFORWARD) -> dict:
 def metadata(robot, traj, layout=FEEDFORWARD, extra=None) -> dict:
     meta = {"version": __version__, "kind": layout.kind, "robot": robot.name,
             "trajectory": traj.name,
-            "robot_file": str(robot.source.get("file", "")),
-            "trajectory_file": str(traj.source.get("file", "")),
+            # file names only: the same inputs give the same bytes from any directory
+            "robot_file": Path(str(robot.source.get("file", ""))).name,
+            "trajectory_file": Path(str(traj.source.get("file", ""))).name,
             "joint_names": json.dumps(list(robot.joint_names)),
             "joint_types": json.dumps(["prismatic" if p else "revolute" for p in robot.prismatic]),
             "units": json.dumps(units(robot, layout)),

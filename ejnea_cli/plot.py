@@ -481,10 +481,21 @@ def target(out, fmt=None, count=len(ALL)):
         if ext != "pdf" and count != 1:
             raise OutputError(f"{out}: a .{ext} file holds one figure; give a directory or "
                               f"a .pdf file, or choose one figure with --figure K")
+        _check_parent(path, out)
         return "file", path, ext
     if path.exists() and not path.is_dir():
         raise OutputError(f"{out}: exists and is not a directory")
+    _check_parent(path if not path.exists() else path / "x", out)
     return "dir", path, fmt or "png"
+
+
+def _check_parent(path, out):
+    """The nearest existing ancestor of `path` must be a directory (so writing can work)."""
+    parent = path.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise OutputError(f"{out}: {parent} is not a directory")
 
 
 def _render(fig, fmt) -> bytes:

@@ -27,6 +27,8 @@ class _UniqueKeyLoader(yaml.SafeLoader):
     unique; PyYAML would silently keep the last)."""
 
     def construct_mapping(self, node, deep=False):
+        if isinstance(node, yaml.MappingNode):
+            self.flatten_mapping(node)      # '<<' merge keys, as the safe loader does
         seen = set()
         for key_node, _ in node.value:
             key = self.construct_object(key_node, deep=deep)
@@ -237,6 +239,9 @@ def inertia_matrix(node: Node, key) -> np.ndarray:
     return I
 
 
+MAX_SPRING_POWER = 21
+
+
 def stiffness(node: Node, key="stiffness"):
     """(k1, (k3, k5, ...)) from a number K or {polynomial: [k1, k3, k5, ...]} (or
     {polynomial: {1: k1, 3: k3, ...}} by power): tau_e = k1 phi + k3 phi^3 + ...; the
@@ -249,7 +254,9 @@ def stiffness(node: Node, key="stiffness"):
     poly = spec.data["polynomial"]
     where = spec.sub("polynomial")
     if isinstance(poly, dict):
-        pn = spec.child("polynomial")
+        if not poly:
+            raise SpecError(node.source, where, "must not be empty")
+        pn = Node({str(k): v for k, v in poly.items()}, node.source, where)
         powers = {}
         for p in poly:
             if isinstance(p, bool) or not isinstance(p, int) or p < 1:
@@ -257,12 +264,17 @@ def stiffness(node: Node, key="stiffness"):
             if p % 2 == 0:
                 raise pn.error(str(p), f"even power {p}: the spring polynomial must be odd "
                                        "(tau_e(-phi) = -tau_e(phi))")
-            powers[p] = pn.number(p)
+            if p > MAX_SPRING_POWER:
+                raise pn.error(str(p), f"power {p} is above {MAX_SPRING_POWER}")
+            powers[p] = pn.number(str(p))
         coeffs = [powers.get(p, 0.0) for p in range(1, max(powers) + 1, 2)]
     else:
         coeffs = list(spec.vector("polynomial"))
         if not coeffs:
             raise SpecError(node.source, where, "must not be empty")
+        if 2 * len(coeffs) - 1 > MAX_SPRING_POWER:
+            raise SpecError(node.source, where, f"{len(coeffs)} coefficients: powers above "
+                                                f"{MAX_SPRING_POWER} are not supported")
     if not coeffs[0] > 0:
         raise SpecError(node.source, where, f"k1 must be > 0, got {coeffs[0]:g}")
     while len(coeffs) > 1 and coeffs[-1] == 0:
@@ -530,9 +542,13 @@ def trajectory_from_mapping(data, source) -> Trajectory:
         wn.check_keys(WRENCH_FIELDS)
         wrench = np.concatenate([wn.vector(k, 3) if k in wn.data else np.zeros(3)
                                  for k in WRENCH_FIELDS])
-    return Trajectory(name=name, unit=unit, sample_time=dt, times=np.array(times),
+    traj = Trajectory(name=name, unit=unit, sample_time=dt, times=np.array(times),
                       knots=np.array(knots), source={"file": source, "count_field": count_field},
                       tip_wrench=wrench)
+    if not np.isfinite(traj.coeffs).all():
+        raise top.error(count_field.split("[")[0].split(".")[0], "values too large for "
+                        "double precision (the polynomial coefficients overflow)")
+    return traj
 
 
 def load_trajectory(path_or_mapping) -> Trajectory:

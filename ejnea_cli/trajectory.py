@@ -38,11 +38,12 @@ class Trajectory:
 
     def __post_init__(self):
         h = np.diff(self.times)[:, None, None]                       # (S, 1, 1)
-        hk = h ** np.arange(4)[None, :, None]                        # h^k
-        start, end = self.knots[:-1] * hk, self.knots[1:] * hk       # h^k q^(k)
-        low = start / np.array([factorial(k) for k in range(4)])[None, :, None]
-        rhs = end - np.einsum("km,smn->skn", FALL[:4, :4], low)
-        high = np.linalg.solve(FALL[:4, 4:], rhs)                     # (S, 4, N)
+        with np.errstate(all="ignore"):       # extreme specs: caught by the loader
+            hk = h ** np.arange(4)[None, :, None]                    # h^k
+            start, end = self.knots[:-1] * hk, self.knots[1:] * hk   # h^k q^(k)
+            low = start / np.array([factorial(k) for k in range(4)])[None, :, None]
+            rhs = end - np.einsum("km,smn->skn", FALL[:4, :4], low)
+            high = np.linalg.solve(FALL[:4, 4:], rhs)                 # (S, 4, N)
         object.__setattr__(self, "coeffs", np.concatenate([low, high], axis=1))
 
     @property
