@@ -35,7 +35,6 @@ class Layout:
 
 
 FEEDFORWARD = Layout("feedforward", "/ejnea/feedforward", "ejnea.Feedforward", QUANTITIES)
-TOPIC = FEEDFORWARD.topic
 
 
 def tracking_layout():
