@@ -23,7 +23,7 @@ r_i = p_tree_i + d_i R_tree_i z (origin of J_i in body i-1):
     al_i = E_i al_{i-1} + theta_i'' z + (E_i w_{i-1}) x theta_i' z          (18)
     a_i  = E_i [a_{i-1} + al_{i-1} x r_i + w_{i-1} x (w_{i-1} x r_i)]
            + d_i'' z + 2 w_i x d_i' z                                      (21)
-    a_ci = a_i + al_i x p_ci + w_i x (w_i x p_ci)                   (22, ERRATA)
+    a_ci = a_i + al_i x p_ci + w_i x (w_i x p_ci)               (22, as corrected)
     F_i  = m_i a_ci                                                        (27)
     N_i  = I_i al_i + w_i x (I_i w_i)                                      (30)
     f_i  = E_{i+1}^T f_{i+1} + F_i                                          (33)

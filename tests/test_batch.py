@@ -369,7 +369,7 @@ def test_ctrl_c_stops_cleanly_and_skip_existing_resumes(tmp_path, whole_group):
     out = tmp_path / "out"
     p = subprocess.Popen([sys.executable, "-m", "ejnea_cli", "batch", "m.yaml", "-j", "2"],
                          cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                         start_new_session=True)
+                         process_group=0)   # its own group, as under a terminal
     deadline = time.monotonic() + 30
     while time.monotonic() < deadline and p.poll() is None:   # some jobs done, most not
         if out.is_dir() and sum(1 for f in out.iterdir() if f.suffix == ".csv") >= 3:

@@ -28,7 +28,7 @@ QQ, with generators cos q_i, sin q_i (revolute), q_i (prismatic) and the rate
 symbols q', q'', q''', q'''' (see the comment above `LagrangianReference`).
 Time derivatives are total derivatives along the motion, by the chain rule
 d/dt f = sum_k df/dq^(k) q^(k+1), d(cos q_i)/dt = -sin q_i q'_i, etc.
-tau_e' and tau_e'' (seed eq. 6 in its ERRATA form) are obtained by
+tau_e' and tau_e'' (seed eq. 6 in its corrected form) are obtained by
 differentiating tau_e once and twice, and, as a cross-check of the reference
 itself, also by the structured form M q'''' + 2 M' q''' + M'' q'' + n''.
 The motor layer follows the seed's eqs. (7)-(11): theta_m = q + K^-1 tau_e,
