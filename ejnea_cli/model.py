@@ -120,16 +120,17 @@ def from_dh(name, joint_names, joint_type, alpha, a, d, theta, mass, com_dh, ine
                  gravity=gravity, R_tip=R_prev, p_tip=p_prev)
 
 
-def merge_inertia(m1, c1, I1, m2, c2, I2):
-    """Two rigid bodies as one: mass, CoM and central inertia (parallel-axis theorem),
-    all in one frame."""
-    m = m1 + m2
-    c = (m1 * np.asarray(c1) + m2 * np.asarray(c2)) / m
-
-    def shifted(mi, ci, Ii):
-        d = np.asarray(ci) - c
-        return np.asarray(Ii) + mi * (d @ d * np.eye(3) - np.outer(d, d))
-    return m, c, shifted(m1, c1, I1) + shifted(m2, c2, I2)
+def merge_inertia(parts):
+    """Rigid bodies [(m, c, I_c), ...] in one frame as one body: total mass, CoM and central
+    inertia (parallel-axis theorem).  The total mass must be > 0; the weights m_k / m keep
+    a single massive part's CoM and inertia bit for bit."""
+    m = sum(mk for mk, _, _ in parts)
+    c = sum((mk / m) * np.asarray(ck, float) for mk, ck, _ in parts)
+    I = np.zeros((3, 3))
+    for mk, ck, Ik in parts:
+        d = np.asarray(ck, float) - c
+        I += np.asarray(Ik, float) + mk * (d @ d * np.eye(3) - np.outer(d, d))
+    return m, c, 0.5 * (I + I.T)
 
 
 def with_payload(robot: Robot, mass, com, inertia) -> Robot:
@@ -137,7 +138,7 @@ def with_payload(robot: Robot, mass, com, inertia) -> Robot:
     frame (DH frame N, or the URDF tip link): merged into body N."""
     c_J = robot.R_tip @ np.asarray(com, float) + robot.p_tip
     I_J = robot.R_tip @ np.asarray(inertia, float) @ robot.R_tip.T
-    m, c, I = merge_inertia(robot.mass[-1], robot.com[-1], robot.inertia[-1], mass, c_J, I_J)
+    m, c, I = merge_inertia([(robot.mass[-1], robot.com[-1], robot.inertia[-1]), (mass, c_J, I_J)])
     masses, coms, inertias = robot.mass.copy(), robot.com.copy(), robot.inertia.copy()
     masses[-1], coms[-1], inertias[-1] = m, c, I
     return robot.replace(mass=masses, com=coms, inertia=inertias)

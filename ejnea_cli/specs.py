@@ -229,14 +229,26 @@ def inertia_matrix(node: Node, key) -> np.ndarray:
         I = np.array([[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]])
     else:
         raise node.error(key, "expected 6 numbers [ixx, ixy, ixz, iyy, iyz, izz] or a 3x3 list")
+    problem = inertia_problem(I)
+    if problem:
+        raise node.error(key, problem)
+    return I
+
+
+def inertia_problem(I, semidefinite=False):
+    """Why a central inertia is not that of a rigid body (None if it is): it must be
+    positive definite (semidefinite: a point mass or a rod allowed) and its principal
+    moments must satisfy the triangle inequality."""
     lam = np.linalg.eigvalsh(I)
     tol = 1e-9 * max(abs(lam).max(), 1e-300)
-    if lam[0] <= tol:
-        raise node.error(key, f"not positive definite (principal moments {', '.join(f'{x:.6g}' for x in lam)})")
+    moments = ", ".join(f"{x:.6g}" for x in lam)
+    if semidefinite and lam[0] < -tol:
+        return f"has a negative principal moment ({moments})"
+    if not semidefinite and lam[0] <= tol:
+        return f"not positive definite (principal moments {moments})"
     if lam[0] + lam[1] < lam[2] - tol:
-        raise node.error(key, f"principal moments {', '.join(f'{x:.6g}' for x in lam)} break the "
-                              "triangle inequality (I1 + I2 >= I3)")
-    return I
+        return f"principal moments {moments} break the triangle inequality (I1 + I2 >= I3)"
+    return None
 
 
 MAX_SPRING_POWER = 21

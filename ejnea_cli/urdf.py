@@ -64,8 +64,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .model import PRISMATIC, REVOLUTE, Robot
-from .specs import SpecError
+from .model import PRISMATIC, REVOLUTE, Robot, merge_inertia
+from .specs import SpecError, inertia_problem
 
 MOVING = {"revolute": REVOLUTE, "continuous": REVOLUTE, "prismatic": PRISMATIC}
 JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
@@ -227,15 +227,9 @@ class Urdf:
         xx, xy, xz, yy, yz, zz = (self._floats(i_el, k, 1, f"{field}.inertia.{k}")[0]
                                   for k in INERTIA_ATTRS)
         I = np.array([[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]])
-        lam = np.linalg.eigvalsh(I)
-        tol = 1e-9 * max(abs(lam).max(), 1e-300)
-        moments = ", ".join(f"{x:.6g}" for x in lam)
-        if lam[0] < -tol:
-            raise SpecError(self.path, f"{field}.inertia", f"has a negative principal moment "
-                                                           f"({moments})")
-        if lam[0] + lam[1] < lam[2] - tol:
-            raise SpecError(self.path, f"{field}.inertia", f"principal moments {moments} break "
-                                                           "the triangle inequality (I1 + I2 >= I3)")
+        problem = inertia_problem(I, semidefinite=True)
+        if problem:
+            raise SpecError(self.path, f"{field}.inertia", problem)
         return m, c, R @ I @ R.T
 
     # ---- the chain -----------------------------------------------------------------
@@ -368,13 +362,7 @@ class Urdf:
             raise SpecError(self.path, f"link[{_shown(start)}]",
                             f"the body moved by joint {joint.name!r} ({what}) has no mass: "
                             "give it an <inertial> with mass > 0")
-        # weights m_k / m: a single massive part keeps its CoM and inertia bit for bit
-        c = sum((mk / m) * ck for mk, ck, _ in parts)
-        I = np.zeros((3, 3))
-        for mk, ck, Ik in parts:
-            d = ck - c
-            I += Ik + mk * (d @ d * np.eye(3) - np.outer(d, d))
-        I = 0.5 * (I + I.T)
+        m, c, I = merge_inertia(parts)
         lam = np.linalg.eigvalsh(I)
         if lam[0] <= 1e-9 * max(abs(lam).max(), 1e-300):
             raise SpecError(self.path, f"link[{_shown(start)}]",
