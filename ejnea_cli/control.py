@@ -366,23 +366,26 @@ def hurwitz(K0, K1, K2, K3) -> np.ndarray:
                 & (K3 * K2 * K1 > K1**2 + K3**2 * K0) & np.isfinite(K0 + K1 + K2 + K3))
 
 
-def link_acc_jerk(robot: Robot, q, dq, tau_e, dtau_e):
-    """(14)-(15): the link acceleration q'' and jerk q''' from q, q', tau_e, tau_e' (N,)."""
+def link_acc_jerk(robot: Robot, q, dq, tau_e, dtau_e, tip_wrench=None):
+    """(14)-(15): the link acceleration q'' and jerk q''' from q, q', tau_e, tau_e' (N,),
+    with a constant wrench the tip exerts (tip frame) if given."""
     q, dq, tau_e, dtau_e = (np.ascontiguousarray(np.asarray(a, float)) for a in (q, dq, tau_e, dtau_e))
     ddq, d3q = np.empty_like(q), np.empty_like(q)
-    _link_acc_jerk(model_tuple(robot), q, dq, tau_e, dtau_e, ddq, d3q)
+    _link_acc_jerk(model_tuple(robot, tip_wrench), q, dq, tau_e, dtau_e, ddq, d3q)
     return ddq, d3q
 
 
 class FeedbackLinearization:
     """The seed's feedback-linearizing tracking controller for elastic joints."""
 
-    def __init__(self, robot: Robot, gains: Gains):
+    def __init__(self, robot: Robot, gains: Gains, tip_wrench=None):
+        """`tip_wrench`: a constant (force, moment) the tip exerts on the environment, in
+        the tip frame (as a trajectory's `tip_wrench`)."""
         if gains.array.shape[1] != robot.N:
             gains = Gains(*(np.broadcast_to(k, (robot.N,)) for k in
                             (gains.K0, gains.K1, gains.K2, gains.K3)))
         self.robot, self.gains = robot, gains
-        self._model, self._gains = model_tuple(robot), gains.array
+        self._model, self._gains = model_tuple(robot, tip_wrench), gains.array
 
     def torque(self, t, q, dq, tau_e, dtau_e, desired) -> np.ndarray:
         """Motor torque (N,) from one measurement.  `desired` is a Trajectory (evaluated at
@@ -465,7 +468,8 @@ def run(robot: Robot, traj, gains=None, initial_error=0.0, control_period=None, 
 
     plant = plant or robot
     mode = 1 if gains is None else 0
-    g = np.zeros((4, robot.N)) if gains is None else FeedbackLinearization(robot, gains)._gains
+    fl = None if gains is None else FeedbackLinearization(robot, gains, traj.tip_wrench)
+    g = np.zeros((4, robot.N)) if fl is None else fl._gains
     dt = traj.sample_time
     h = integration_step(dt, control_period, max_step)
     per_sample = int(round(dt / h))
@@ -474,7 +478,8 @@ def run(robot: Robot, traj, gains=None, initial_error=0.0, control_period=None, 
     x = initial_state(plant, traj, initial_error)
     K_total = traj.num_samples
     xs, taus = np.empty((K_total, 4 * robot.N)), np.empty((K_total, robot.N))
-    ctrl_m, plant_m = model_tuple(robot, traj.tip_wrench), model_tuple(plant, traj.tip_wrench)
+    ctrl_m = model_tuple(robot, traj.tip_wrench) if fl is None else fl._model
+    plant_m = model_tuple(plant, traj.tip_wrench)
     t0 = traj.times[0]
     for k0 in range(0, K_total - 1, _CHUNK_SAMPLES):
         k1 = min(k0 + _CHUNK_SAMPLES, K_total - 1)

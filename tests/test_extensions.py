@@ -285,3 +285,14 @@ def test_ros2_joint_states_equal_the_json_channel(tmp_path):
         assert list(ros.position) == r["theta_m"]
         assert list(ros.velocity) == r["dtheta_m"]
         assert list(ros.effort) == r["tau"]
+
+
+def test_controller_with_a_tip_wrench_gives_the_feedforward_on_the_desired_state():
+    from ejnea_cli.control import FeedbackLinearization
+    robot = ejnea_cli.load_robot(RPR)
+    w = np.array([1.0, -2.0, 3.0, 0.1, 0.2, -0.3])
+    qs = random_motion(np.random.default_rng(4), 3, 1)[:, 0]
+    tau_e, dtau_e, _ = elastic_torques(robot, *qs, tip_wrench=w)
+    fl = FeedbackLinearization(robot, Gains.from_poles(10.0, 3), tip_wrench=w)
+    np.testing.assert_allclose(fl.torque(0.0, qs[0], qs[1], tau_e, dtau_e, qs),
+                               ejnea_cli.ejnea(robot, *qs, tip_wrench=w), rtol=1e-11)
