@@ -106,10 +106,10 @@ def units(robot, layout=FEEDFORWARD):
 _ROWS = 2000    # rows formatted at a time (bounds the text held in memory)
 
 
-def _rows(table):
-    """The rows of a table as lists of Python floats, a slice at a time."""
+def _row_slices(table):
+    """The rows of a table as lists of Python floats, _ROWS rows at a time."""
     for lo in range(0, len(table), _ROWS):
-        yield from table[lo:lo + _ROWS].tolist()
+        yield table[lo:lo + _ROWS].tolist()
 
 
 def write_csv(f, chunks, N: int, names=FEEDFORWARD.names):
@@ -117,9 +117,8 @@ def write_csv(f, chunks, N: int, names=FEEDFORWARD.names):
     f.write((",".join(columns(N, names)) + "\n").encode())
     row = ",".join(["%r"] * (1 + len(names) * N)) + "\n"
     for part in chunks:
-        table = part.table()
-        for lo in range(0, len(table), _ROWS):
-            f.write("".join(row % tuple(r) for r in table[lo:lo + _ROWS].tolist()).encode())
+        for rows in _row_slices(part.table()):
+            f.write("".join(row % tuple(r) for r in rows).encode())
 
 
 # ---- MCAP ------------------------------------------------------------------------------
@@ -200,11 +199,12 @@ def write_mcap(f, chunks, robot, traj, attachments=(), layout=FEEDFORWARD, extra
     for part in chunks:
         if joint_states is not None:
             joint_states.add(part, seq)
-        for r in _rows(part.table()):
-            ns = round(r[0] * 1e9)
-            w.add_message(channel, log_time=ns, data=(template % tuple(r)).encode(),
-                          publish_time=ns, sequence=seq)
-            seq += 1
+        for rows in _row_slices(part.table()):
+            for r in rows:
+                ns = round(r[0] * 1e9)
+                w.add_message(channel, log_time=ns, data=(template % tuple(r)).encode(),
+                              publish_time=ns, sequence=seq)
+                seq += 1
     w.add_metadata("ejnea", metadata(robot, traj, layout, extra))
     urdf = robot.source.get("urdf")
     for path in list(attachments) + ([urdf] if urdf else []):

@@ -21,11 +21,16 @@ def one_error_line(r, fragment):
     assert "Traceback" not in r.output
 
 
-def test_overflowing_trajectory_is_refused_not_written(tmp_path):
-    traj = tmp_path / "huge.yaml"
-    traj.write_text("duration: 1\nsample_time: 0.5\nstart: [-1e308, 0]\ngoal: [1e308, 0]\n")
+@pytest.mark.parametrize("spec,fragment", [
+    ("duration: 1\nsample_time: 0.5\nstart: [-1e308, 0]\ngoal: [1e308, 0]\n", "too large"),
+    ("duration: 1.0e-80\nsample_time: 0.5e-80\nstart: [0, 0]\ngoal: [1, 1]\n",
+     "is not finite at t = "),
+], ids=["overflowing-spec", "non-finite-result"])
+def test_extreme_trajectories_are_refused_not_written(tmp_path, spec, fragment):
+    traj = tmp_path / "extreme.yaml"
+    traj.write_text(spec)
     out = tmp_path / "o.mcap"
-    one_error_line(cli("feedforward", PLANAR, traj, "-o", out), "too large")
+    one_error_line(cli("feedforward", PLANAR, traj, "-o", out), fragment)
     assert not out.exists()
 
 
@@ -106,10 +111,3 @@ def test_prismatic_deflections_appear_in_the_summary(tmp_path):
     r = cli("feedforward", src, traj, "-o", tmp_path / "o.csv")
     assert r.exit_code == 0 and "mm (prismatic)" in r.stdout
 
-
-def test_non_finite_results_are_refused_not_written(tmp_path):
-    traj = tmp_path / "short.yaml"
-    traj.write_text("duration: 1.0e-80\nsample_time: 0.5e-80\nstart: [0, 0]\ngoal: [1, 1]\n")
-    out = tmp_path / "o.mcap"
-    one_error_line(cli("feedforward", PLANAR, traj, "-o", out), "is not finite at t = ")
-    assert not out.exists()
