@@ -16,7 +16,7 @@ Plant, state x = (q, theta_m, q', theta_m'):
     B theta_m'' + K (theta_m - q) = tau                              (4b)
 
 integrated by fixed-step RK4 in compiled code.  All dynamics come from the one EJNEA
-kernel (`engine._tau_e_kernel`, orders 0-2) and the CRBA below.
+kernel (`kernels.tau_e_kernel`, orders 0-2) and the CRBA below.
 """
 from __future__ import annotations
 
@@ -25,8 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from .engine import (_deflection, _motor, _spring, _tau_e_kernel, spring_torque,
-                     tip_wrench_in_last_joint)
+from .engine import spring_torque, tip_wrench_in_last_joint
+from .kernels import _deflection, _motor, _spring, tau_e_kernel
 from .model import PRISMATIC, Robot
 
 
@@ -207,7 +207,7 @@ def ldl_solve(L, D, b):
 def _tau_e_one(model, cols, P, out):
     """tau_e derivatives 0..P at one sample; cols: (N, P+3) = q, q', ... ."""
     jtype, R_tree, p_tree, mass, com, inertia, gravity, B, K, Fv, ks, wrench = model
-    _tau_e_kernel(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench,
+    tau_e_kernel(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench,
                   cols.reshape((1,) + cols.shape), P, out.reshape((1,) + out.shape))
 
 

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .engine import motor_side, tau_e_derivatives
+from .engine import PARALLEL_FROM, motor_side, tau_e_derivatives, use_threads
 from .model import Robot
 from .trajectory import Trajectory
 
@@ -66,10 +66,10 @@ class FeedforwardResult:
                                     for k in ("t",) + NAMES})
 
 
-def feedforward_at(robot: Robot, t, qs, tip_wrench=None) -> FeedforwardResult:
+def feedforward_at(robot: Robot, t, qs, tip_wrench=None, threads=None) -> FeedforwardResult:
     """The result at times t (T,) for link motion qs = (q, q', q'', q''', q'''') (5, T, N), SI."""
     q, dq, ddq, d3q, d4q = qs
-    tau_e, dtau_e, ddtau_e = tau_e_derivatives(robot, qs, tip_wrench)
+    tau_e, dtau_e, ddtau_e = tau_e_derivatives(robot, qs, tip_wrench, threads)
     theta_m, dtheta_m, ddtheta_m, tau, phi = motor_side(robot, q, dq, ddq, tau_e, dtau_e, ddtau_e)
     tau_rigid = tau_e + robot.B * ddq + robot.F * dq                       # (2)
     return FeedforwardResult(t=t, q=q, dq=dq, ddq=ddq, d3q=d3q, d4q=d4q, tau=tau,
@@ -84,10 +84,13 @@ def feedforward_chunks(robot: Robot, trajectory: Trajectory, chunk: int = CHUNK)
 
     check_pair(robot, trajectory)
     scale = trajectory.si_scale(robot)
+    # threads or not, decided once for the whole run (numba's start-up pays off over it)
+    threads = chunk >= PARALLEL_FROM and use_threads(trajectory.num_samples)
     for start in range(0, trajectory.num_samples, chunk):
         t = trajectory.sample_times(start, start + chunk)
         with np.errstate(all="ignore"):
-            part = feedforward_at(robot, t, trajectory.evaluate(t, scale), trajectory.tip_wrench)
+            part = feedforward_at(robot, t, trajectory.evaluate(t, scale), trajectory.tip_wrench,
+                                  threads)
         bad = [n for n in NAMES if not np.isfinite(getattr(part, n)).all()]
         if bad:   # overflow from extreme values: refuse, so no nan/inf reaches a file
             k = np.flatnonzero(~np.isfinite(getattr(part, bad[0])).all(axis=1))[0]

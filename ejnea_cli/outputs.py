@@ -158,27 +158,47 @@ JOINT_STATE_MSGDEF = "\n".join([
     "MSG: builtin_interfaces/Time", "int32 sec", "uint32 nanosec", ""])
 
 
-class _JointStates:
-    """`/ejnea/joint_states` as sensor_msgs/msg/JointState in CDR: the motor side
-    (position theta_m, velocity theta_m', effort tau) stamped with t, for ROS 2 tools."""
+def joint_state_messages(names, t, position, velocity, effort):
+    """sensor_msgs/msg/JointState in ROS 2 CDR (little endian), one message per sample,
+    as one (T, size) uint8 array: every message has the same layout (the names and N are
+    fixed), so a template is filled column-wise, with no loop over samples.
 
-    def __init__(self, writer, robot):
-        from mcap_ros2._dynamic import serialize_dynamic
+    Layout (alignment counted from the end of the 4-byte encapsulation header):
+    int32 sec, uint32 nanosec, string frame_id "", uint32 count + each name as uint32
+    length + bytes + NUL (aligned to 4), then position, velocity, effort: uint32 count,
+    padding to 8, float64 x N."""
+    import struct
 
-        self.w, self.names = writer, list(robot.joint_names)
-        schema = writer.register_schema(JOINT_STATE, "ros2msg", JOINT_STATE_MSGDEF.encode())
-        self.channel = writer.register_channel(JOINT_STATES_TOPIC, "cdr", schema)
-        self.encode = serialize_dynamic(JOINT_STATE, JOINT_STATE_MSGDEF)[JOINT_STATE]
+    import numpy as np
 
-    def add(self, part, seq0):
-        for k, (t, th, dth, tau) in enumerate(zip(part.t.tolist(), part.theta_m.tolist(),
-                                                  part.dtheta_m.tolist(), part.tau.tolist())):
-            ns = round(t * 1e9)
-            msg = {"header": {"stamp": {"sec": ns // 1_000_000_000, "nanosec": ns % 1_000_000_000},
-                              "frame_id": ""},
-                   "name": self.names, "position": th, "velocity": dth, "effort": tau}
-            self.w.add_message(self.channel, log_time=ns, data=self.encode(msg),
-                               publish_time=ns, sequence=seq0 + k)
+    N = len(names)
+    body = bytearray(8) + struct.pack("<I", 1) + b"\0"        # stamp, frame_id ""
+
+    def align(n):
+        body.extend(bytes(-len(body) % n))
+
+    align(4)
+    body += struct.pack("<I", N)
+    for name in names:
+        align(4)
+        text = name.encode() + b"\0"
+        body += struct.pack("<I", len(text)) + text
+    starts = []
+    for _ in range(3):
+        align(4)
+        body += struct.pack("<I", N)
+        align(8)
+        starts.append(4 + len(body))
+        body += bytes(8 * N)
+    template = np.frombuffer(b"\x00\x01\x00\x00" + bytes(body), np.uint8)
+    T = len(t)
+    msgs = np.tile(template, (T, 1))
+    ns = np.round(np.asarray(t) * 1e9).astype(np.int64)
+    msgs[:, 4:8] = (ns // 1_000_000_000).astype("<i4").view(np.uint8).reshape(T, 4)
+    msgs[:, 8:12] = (ns % 1_000_000_000).astype("<u4").view(np.uint8).reshape(T, 4)
+    for start, x in zip(starts, (position, velocity, effort)):
+        msgs[:, start:start + 8 * N] = np.asarray(x, "<f8").view(np.uint8).reshape(T, 8 * N)
+    return msgs
 
 
 def write_mcap(f, chunks, robot, traj, attachments=(), layout=FEEDFORWARD, extra=None):
@@ -192,13 +212,21 @@ def write_mcap(f, chunks, robot, traj, attachments=(), layout=FEEDFORWARD, extra
     schema = w.register_schema(layout.schema_name, "jsonschema",
                                json.dumps(message_schema(robot, layout)).encode())
     channel = w.register_channel(layout.topic, "json", schema)
-    joint_states = _JointStates(w, robot) if layout is FEEDFORWARD else None
+    joint_states = None
+    if layout is FEEDFORWARD:
+        js_schema = w.register_schema(JOINT_STATE, "ros2msg", JOINT_STATE_MSGDEF.encode())
+        joint_states = w.register_channel(JOINT_STATES_TOPIC, "cdr", js_schema)
     arr = "[" + ",".join(["%r"] * N) + "]"
     template = "{" + ",".join(['"t":%r'] + [f'"{q}":{arr}' for q in layout.names]) + "}"
     seq = 0
     for part in chunks:
         if joint_states is not None:
-            joint_states.add(part, seq)
+            msgs = joint_state_messages(robot.joint_names, part.t, part.theta_m, part.dtheta_m,
+                                        part.tau)
+            for k, t in enumerate(part.t.tolist()):
+                ns = round(t * 1e9)
+                w.add_message(joint_states, log_time=ns, data=msgs[k].tobytes(),
+                              publish_time=ns, sequence=seq + k)
         for rows in _row_slices(part.table()):
             for r in rows:
                 ns = round(r[0] * 1e9)

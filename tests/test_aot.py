@@ -1,0 +1,84 @@
+"""The ahead-of-time build of the kernels (ejnea_cli._aot, made by `pip install`) against
+numba's just-in-time compilation of the same source, in the installed package.
+
+The tests import the package from the source tree, where that extension is usually not
+built, so a child Python started outside the tree finds the installed one, as the `ejnea`
+command does.
+"""
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import LWR, LWR_TRAJ, random_robot
+from ejnea_cli import kernels
+from ejnea_cli.engine import tip_wrench_in_last_joint
+
+COLD_COMMAND = r"""
+import sys
+from ejnea_cli.cli import main
+sys.argv = ["ejnea", "feedforward", sys.argv[1], sys.argv[2], "-o", sys.argv[3]]
+try:
+    main()
+except SystemExit as e:
+    assert not e.code, e.code
+print("numba loaded" if "numba" in sys.modules else "numba not loaded")
+"""
+
+
+def installed_aot(tmp_path):
+    """The installed package's ahead-of-time build, loaded into this process (whose
+    ejnea_cli is the source tree's, compiled just in time)."""
+    import importlib.util
+
+    probe = subprocess.run([sys.executable, "-c", "import ejnea_cli.engine as e; "
+                            "print(e._built.__file__ if e._built else '')"], cwd=tmp_path,
+                           capture_output=True, text=True)
+    path = probe.stdout.strip()
+    if probe.returncode != 0 or not path:
+        pytest.skip("the installed ejnea_cli has no ahead-of-time build")
+    spec = importlib.util.spec_from_file_location("ejnea_cli._aot", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_aot_kernels_equal_the_jit_kernels(tmp_path, rng):
+    """Random chains with prismatic joints, tip wrenches and polynomial springs, sample
+    counts that fill lanes partly: the two compilations of one source agree to rounding."""
+    aot = installed_aot(tmp_path)
+    worst = 0.0
+    for N, prismatic, T in [(7, (), 1), (3, (1,), 31), (6, (0, 4), 33), (12, (5,), 100)]:
+        r = random_robot(rng, N, prismatic=prismatic)
+        model = (r.joint_type, r.R_tree, r.p_tree, r.mass, r.com, r.inertia, r.gravity,
+                 tip_wrench_in_last_joint(r, rng.normal(size=6)))
+        for P in (0, 1, 2):
+            Q = rng.uniform(-1.5, 1.5, (T, N, P + 3))
+            a, b = np.empty((T, N, P + 1)), np.empty((T, N, P + 1))
+            aot.tau_e_kernel(*model, Q, P, a)
+            kernels.tau_e_kernel(*model, Q, P, b)
+            worst = max(worst, np.abs(a - b).max() / np.abs(b).max())
+        spring = np.abs(rng.normal(size=(N, 2))) * 1e3          # k3, k5 > 0: monotone
+        x = [rng.uniform(-1, 1, (T, N)) for _ in range(6)]
+        a, b = np.empty((5, T, N)), np.empty((5, T, N))
+        aot.motor_layer_kernel(r.B, r.F, r.K, spring, *x, a)
+        kernels.motor_layer_kernel(r.B, r.F, r.K, spring, *x, b)
+        worst = max(worst, np.abs(a - b).max() / np.abs(b).max())
+        qs = [rng.uniform(-1, 1, (T, N)) for _ in range(5)]
+        a, b = np.empty((T, N)), np.empty((T, N))
+        aot.ejnea_tau(*model, r.B, r.F, r.K, spring, *qs, a)
+        kernels.ejnea_tau(*model, r.B, r.F, r.K, spring, *qs, b)
+        worst = max(worst, np.abs(a - b).max() / np.abs(b).max())
+    assert worst <= 1e-13
+
+
+def test_a_short_feedforward_runs_without_loading_numba(tmp_path):
+    """The point of the build: `ejnea feedforward` on the bundled example, in a Python that
+    imports the installed package, never imports numba (whose start-up is ~0.5 s)."""
+    installed_aot(tmp_path)
+    p = subprocess.run([sys.executable, "-c", COLD_COMMAND, str(LWR), str(LWR_TRAJ),
+                        str(tmp_path / "o.csv")], cwd=tmp_path, capture_output=True, text=True,
+                       timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.strip().endswith("numba not loaded"), p.stdout
