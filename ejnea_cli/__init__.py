@@ -24,5 +24,7 @@ def __getattr__(name):
     # Lazy imports keep `ejnea --help` fast: numba and numpy load only when used.
     if name in _LAZY:
         import importlib
-        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+        globals()[name] = value       # once: later lookups are plain attribute reads
+        return value
     raise AttributeError(f"module 'ejnea_cli' has no attribute {name!r}")

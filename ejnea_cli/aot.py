@@ -5,14 +5,23 @@ on-disk cache, which is most of a short `ejnea feedforward`.  So `pip install` a
 compiles the serial kernels below, from the same source in `kernels`, into the extension
 module `ejnea_cli._aot` with numba's ahead-of-time compiler (numba.pycc, run by
 setup.py).  `engine` uses that module when it is there; it loads in about a millisecond
-and needs no numba.  The parallel kernel, the controller and the plant stay with numba's
-just-in-time compiler, and so does everything when the extension was not built (an
-editable checkout, no C compiler: the build is optional).
+and needs no numba.  The parallel kernel, the single-sample path, the controller and the plant
+stay with numba's just-in-time compiler (their cost is per call, not start-up), and so
+does everything when the extension was not built (an editable checkout, no C compiler:
+the build is optional).
 
 Every array is typed with layout 'A' (any strides): the ahead-of-time wrappers check
 types, not layouts, so that is the one safe choice.
 """
 from __future__ import annotations
+
+import importlib
+import sys
+
+try:
+    from . import _aot as BUILT
+except ImportError:
+    BUILT = None
 
 MODULE = "_aot"
 
@@ -20,22 +29,33 @@ _A1, _A2, _A3 = "float64[:]", "float64[:, :]", "float64[:, :, :]"
 _MODEL = f"int64[:], {_A3}, {_A2}, {_A1}, {_A2}, {_A3}, {_A1}, {_A1}"   # joint_type .. wrench
 _MOTOR = f"{_A1}, {_A1}, {_A1}, {_A2}"                                   # B, F, K, spring
 
-# name in `kernels`: signature
+# name: (module of kernels, signature)
 EXPORTS = {
-    "tau_e_kernel": f"void({_MODEL}, {_A3}, int64, {_A3})",
-    "motor_layer_kernel": f"void({_MOTOR}, {', '.join([_A2] * 6)}, {_A3})",
-    "ejnea_tau": f"void({_MODEL}, {_MOTOR}, {', '.join([_A2] * 5)}, {_A2})",
+    "tau_e_kernel": ("kernels", f"void({_MODEL}, {_A3}, int64, {_A3})"),
+    "motor_layer_kernel": ("kernels", f"void({_MOTOR}, {', '.join([_A2] * 6)}, {_A3})"),
 }
+
+
+def jit(module: str):
+    """A module of kernels as numba compiles it just in time (imported on first use)."""
+    return sys.modules.get(f"{__package__}.{module}") or importlib.import_module(f".{module}",
+                                                                               __package__)
+
+
+def kernel(module: str, name: str):
+    """The compiled function `name` of `module`: from the ahead-of-time build when that
+    exists and exports it (numba stays unloaded), else numba's."""
+    if BUILT is not None and name in EXPORTS:
+        return getattr(BUILT, name)
+    return getattr(jit(module), name)
 
 
 def extension():
     """The setuptools Extension that compiles EXPORTS into ejnea_cli._aot."""
     from numba.pycc import CC
 
-    from . import kernels
-
     cc = CC(MODULE)
     cc.target_cpu = "host"      # built where it runs (pip builds from source)
-    for name, signature in EXPORTS.items():
-        cc.export(name, signature)(getattr(kernels, name).py_func)
+    for name, (module, signature) in EXPORTS.items():
+        cc.export(name, signature)(getattr(jit(module), name).py_func)
     return cc.distutils_extension(optional=True)

@@ -26,7 +26,7 @@ import numpy as np
 from numba import njit
 
 from .engine import spring_torque, tip_wrench_in_last_joint
-from .kernels import _deflection, _motor, _spring, tau_e_kernel
+from .kernels import _deflection, _motor, _spring, tau_e_samples
 from .model import PRISMATIC, Robot
 
 
@@ -207,7 +207,7 @@ def ldl_solve(L, D, b):
 def _tau_e_one(model, cols, P, out):
     """tau_e derivatives 0..P at one sample; cols: (N, P+3) = q, q', ... ."""
     jtype, R_tree, p_tree, mass, com, inertia, gravity, B, K, Fv, ks, wrench = model
-    tau_e_kernel(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench,
+    tau_e_samples(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench,
                   cols.reshape((1,) + cols.shape), P, out.reshape((1,) + out.shape))
 
 

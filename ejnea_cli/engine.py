@@ -13,30 +13,17 @@ import sys
 
 import numpy as np
 
+from .aot import BUILT, jit, kernel
 from .model import Robot
-
-try:        # the kernels as compiled when the package was installed (see `aot`)
-    from . import _aot as _built
-except ImportError:
-    _built = None
 
 PARALLEL_FROM = 2048          # samples from which blocks are spread over the cores
 COLD_PARALLEL_FROM = 200_000  # the same while numba is not loaded yet (loading it costs ~0.5 s)
 
 
-def _kernels():
-    """The serial kernels: the install's ahead-of-time build, which loads without numba,
-    or else numba's just-in-time compilation of the same source."""
-    if _built is not None:
-        return _built
-    from . import kernels
-    return kernels
-
-
 def use_threads(T: int) -> bool:
     """Whether T samples go to the parallel kernel: from PARALLEL_FROM samples, or, while
     the ahead-of-time build has kept numba unloaded, from COLD_PARALLEL_FROM."""
-    warm = _built is None or "numba" in sys.modules
+    warm = BUILT is None or "numba" in sys.modules
     return T >= (PARALLEL_FROM if warm else COLD_PARALLEL_FROM)
 
 
@@ -61,10 +48,10 @@ def tau_e_derivatives(robot: Robot, qs, tip_wrench=None, threads=None) -> np.nda
     P = Q.shape[-1] - 3
     out = np.empty(Q.shape[:2] + (P + 1,))
     if use_threads(Q.shape[0]) if threads is None else threads:
-        from .kernels import tau_e_kernel_parallel as kernel
+        run = jit("kernels").tau_e_kernel_parallel
     else:
-        kernel = _kernels().tau_e_kernel
-    kernel(robot.joint_type, robot.R_tree, robot.p_tree, robot.mass, robot.com,
+        run = kernel("kernels", "tau_e_kernel")
+    run(robot.joint_type, robot.R_tree, robot.p_tree, robot.mass, robot.com,
            robot.inertia, robot.gravity, tip_wrench_in_last_joint(robot, tip_wrench), Q, P, out)
     return np.moveaxis(out, -1, 0)
 
@@ -117,7 +104,7 @@ def motor_side(robot: Robot, q, dq, ddq, tau_e, dtau_e, ddtau_e):
     arrs = [np.ascontiguousarray(np.atleast_2d(np.asarray(x, float)))
             for x in (q, dq, ddq, tau_e, dtau_e, ddtau_e)]
     out = np.empty((5,) + arrs[0].shape)
-    _kernels().motor_layer_kernel(robot.B, robot.F, robot.K, robot.spring, *arrs, out)
+    kernel("kernels", "motor_layer_kernel")(robot.B, robot.F, robot.K, robot.spring, *arrs, out)
     single = np.ndim(q) == 1
     return tuple(x[0] if single else x for x in out)
 
@@ -133,11 +120,10 @@ def ejnea(robot: Robot, q, dq, ddq, d3q, d4q, tip_wrench=None) -> np.ndarray:
     if q.ndim == 1 and tip_wrench is None:
         # one sample, as a controller calls it: a single compiled call, no array glue
         tau = np.empty((1, q.shape[0]))
-        _kernels().ejnea_tau(robot.joint_type, robot.R_tree, robot.p_tree, robot.mass,
-                             robot.com, robot.inertia, robot.gravity, _NO_WRENCH, robot.B,
-                             robot.F, robot.K, robot.spring, q[None],
-                             *(np.asarray(x, dtype=float)[None] for x in (dq, ddq, d3q, d4q)),
-                             tau)
+        jit("kernels").ejnea_tau(robot.joint_type, robot.R_tree, robot.p_tree, robot.mass, robot.com,
+                  robot.inertia, robot.gravity, _NO_WRENCH, robot.B, robot.F, robot.K,
+                  robot.spring, q[None],
+                  *(np.asarray(x, dtype=float)[None] for x in (dq, ddq, d3q, d4q)), tau)
         return tau[0]
     tau_e, dtau_e, ddtau_e = elastic_torques(robot, q, dq, ddq, d3q, d4q, tip_wrench)
     return motor_layer(robot, q, np.asarray(dq, float), np.asarray(ddq, float),

@@ -278,6 +278,20 @@ def tau_e_kernel_parallel(jtype, R_tree, p_tree, mass, com, inertia, gravity, wr
                min(LANES, T - lo), P + 1, out)
 
 
+@njit(cache=True)
+def tau_e_samples(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, P, out):
+    """The same, one sample at a time (a controller's call): with the lane count 1 and the
+    order P given as constants, numba compiles the recursion specialised for them, which
+    for a single sample is about twice as fast as the general block."""
+    for t in range(Q.shape[0]):
+        if P == 0:
+            _block(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, t, 1, 1, out)
+        elif P == 1:
+            _block(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, t, 1, 2, out)
+        else:
+            _block(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, t, 1, 3, out)
+
+
 # ---- the motor side (7)-(10), (42)-(43), outside the link recursion -------------------
 # The spring is tau_e = psi(phi), phi = theta_m - q, psi(phi) = K phi + k3 phi^3 + k5 phi^5
 # + ... (strictly increasing; linear when there are no k3, k5, ...), and the motor
@@ -364,7 +378,7 @@ def ejnea_tau(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, B,
             Q[t, i, 0], Q[t, i, 1], Q[t, i, 2] = q[t, i], dq[t, i], ddq[t, i]
             Q[t, i, 3], Q[t, i, 4] = d3q[t, i], d4q[t, i]
     e = np.empty((T, N, 3))
-    tau_e_kernel(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, 2, e)
+    tau_e_samples(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, 2, e)
     for t in range(T):
         for i in range(N):
             tau[t, i] = _motor(B[i], F[i], K[i], ks[i], q[t, i], dq[t, i], ddq[t, i],

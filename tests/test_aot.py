@@ -32,8 +32,8 @@ def installed_aot(tmp_path):
     ejnea_cli is the source tree's, compiled just in time)."""
     import importlib.util
 
-    probe = subprocess.run([sys.executable, "-c", "import ejnea_cli.engine as e; "
-                            "print(e._built.__file__ if e._built else '')"], cwd=tmp_path,
+    probe = subprocess.run([sys.executable, "-c", "from ejnea_cli.aot import BUILT; "
+                            "print(BUILT.__file__ if BUILT else '')"], cwd=tmp_path,
                            capture_output=True, text=True)
     path = probe.stdout.strip()
     if probe.returncode != 0 or not path:
@@ -64,11 +64,6 @@ def test_aot_kernels_equal_the_jit_kernels(tmp_path, rng):
         a, b = np.empty((5, T, N)), np.empty((5, T, N))
         aot.motor_layer_kernel(r.B, r.F, r.K, spring, *x, a)
         kernels.motor_layer_kernel(r.B, r.F, r.K, spring, *x, b)
-        worst = max(worst, np.abs(a - b).max() / np.abs(b).max())
-        qs = [rng.uniform(-1, 1, (T, N)) for _ in range(5)]
-        a, b = np.empty((T, N)), np.empty((T, N))
-        aot.ejnea_tau(*model, r.B, r.F, r.K, spring, *qs, a)
-        kernels.ejnea_tau(*model, r.B, r.F, r.K, spring, *qs, b)
         worst = max(worst, np.abs(a - b).max() / np.abs(b).max())
     assert worst <= 1e-13
 
