@@ -33,6 +33,10 @@ _MOTOR = f"{_A1}, {_A1}, {_A1}, {_A2}"                                   # B, F,
 EXPORTS = {
     "tau_e_kernel": ("kernels", f"void({_MODEL}, {_A3}, int64, {_A3})"),
     "motor_layer_kernel": ("kernels", f"void({_MOTOR}, {', '.join([_A2] * 6)}, {_A3})"),
+    "format_kernel": ("textfmt", "void(uint64[:, :], uint8[:], int64[:], int64, int64, "
+                                 "uint8[:], uint8[:], int64[:])"),
+    "scatter_records": ("textfmt", "void(uint8[:], int64[:], uint8[:, :], uint8[:], int64[:], "
+                                   "int64[:])"),
 }
 
 
@@ -40,6 +44,12 @@ def jit(module: str):
     """A module of kernels as numba compiles it just in time (imported on first use)."""
     return sys.modules.get(f"{__package__}.{module}") or importlib.import_module(f".{module}",
                                                                                __package__)
+
+
+def numba_loaded() -> bool:
+    """Whether numba's compiled code is at hand at no start-up cost: there is no
+    ahead-of-time build, or numba has been imported already."""
+    return BUILT is None or "numba" in sys.modules
 
 
 def kernel(module: str, name: str):

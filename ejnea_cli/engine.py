@@ -9,11 +9,9 @@ comes back as (N,).
 """
 from __future__ import annotations
 
-import sys
-
 import numpy as np
 
-from .aot import BUILT, jit, kernel
+from .aot import jit, kernel, numba_loaded
 from .model import Robot
 
 PARALLEL_FROM = 2048          # samples from which blocks are spread over the cores
@@ -23,8 +21,7 @@ COLD_PARALLEL_FROM = 200_000  # the same while numba is not loaded yet (loading 
 def use_threads(T: int) -> bool:
     """Whether T samples go to the parallel kernel: from PARALLEL_FROM samples, or, while
     the ahead-of-time build has kept numba unloaded, from COLD_PARALLEL_FROM."""
-    warm = BUILT is None or "numba" in sys.modules
-    return T >= (PARALLEL_FROM if warm else COLD_PARALLEL_FROM)
+    return T >= (PARALLEL_FROM if numba_loaded() else COLD_PARALLEL_FROM)
 
 
 _NO_WRENCH = np.zeros(6)

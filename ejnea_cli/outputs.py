@@ -13,6 +13,8 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from . import __version__
 from .errors import OutputError
 from .nominal import QUANTITIES
@@ -101,24 +103,95 @@ def units(robot, layout=FEEDFORWARD):
     return {q: [pu if p else ru for p in pr] for q, _, ru, pu in layout.quantities}
 
 
-# ---- CSV -------------------------------------------------------------------------------
+# ---- numbers as text: repr's digits, formatted in compiled code (`textfmt`) -----------
 
 _ROWS = 2000    # rows formatted at a time (bounds the text held in memory)
+MAX_VALUE_CHARS = 24      # "-1.2345678901234567e-308"
+_BLOCK_BYTES = 1 << 21    # scratch for one block of rows formatted in parallel
+_CALL_BYTES = 1 << 30     # output allocated per compiled call; longer tables are split
 
 
-def _row_slices(table):
-    """The rows of a table as lists of Python floats, _ROWS rows at a time."""
+def _piece_arrays(pieces, C):
+    """The C+1 pieces as one uint8 array and their (C+2,) start offsets."""
+    pieces = [p.encode() if isinstance(p, str) else bytes(p) for p in pieces]
+    if len(pieces) != C + 1:
+        raise ValueError(f"need {C + 1} pieces for {C} columns, got {len(pieces)}")
+    starts = np.zeros(C + 2, np.int64)
+    starts[1:] = np.cumsum([len(p) for p in pieces])
+    return np.frombuffer(b"".join(pieces), np.uint8).copy(), starts
+
+
+def _format_call(bits, piece_bytes, starts, slot):
+    """One compiled call: (buf, ends) for the rows of `bits`.  The buffers come from
+    numpy, which backs large ones with huge pages (far fewer page faults); buf has the
+    largest possible size and only its front, returned, is touched."""
+    from .aot import jit, kernel, numba_loaded
+
+    T = bits.shape[0]
+    block = max(1, _BLOCK_BYTES // max(slot, 1))
+    scratch = np.empty(min(T, block) * slot, np.uint8)
+    buf = np.empty(T * slot, np.uint8)
+    ends = np.empty(T, np.int64)
+    # on all cores when numba is loaded anyway; else the ahead-of-time build, serially
+    run = (jit("textfmt").format_kernel if T >= _ROWS and numba_loaded()
+           else kernel("textfmt", "format_kernel"))
+    run(bits, piece_bytes, starts, slot, block, scratch, buf, ends)
+    return buf[:ends[-1] if T else 0], ends
+
+
+def format_rows(table, pieces) -> tuple[np.ndarray, np.ndarray]:
+    """Format a (T, C) float table as text rows, in compiled code over all cores.
+
+    Row r is pieces[0] + fmt(table[r, 0]) + pieces[1] + ... + fmt(table[r, C-1]) + pieces[C],
+    fmt giving repr's text (see `textfmt`).  `pieces` is a sequence of C+1
+    bytes (str is encoded as UTF-8).  Returns (buf, ends): buf a 1-D uint8 array with all
+    rows back to back, ends (T,) int64 with row r = buf[ends[r-1]:ends[r]] and
+    ends[-1] == len(buf).  buf is the front of an allocation of the largest possible
+    size (24 bytes a value); the rest is never touched, so it costs address space only.
+    """
+    table = np.asarray(table, dtype=np.float64)
+    if table.ndim != 2:
+        raise ValueError(f"table must be 2-D (T, C), got shape {table.shape}")
+    T, C = table.shape
+    piece_bytes, starts = _piece_arrays(pieces, C)
+    bits = np.ascontiguousarray(table).view(np.uint64)
+    slot = MAX_VALUE_CHARS * C + int(starts[-1])
+    per_call = max(1, _CALL_BYTES // max(slot, 1))
+    if T <= per_call:
+        return _format_call(bits, piece_bytes, starts, slot)
+    parts = [_format_call(bits[i:i + per_call], piece_bytes, starts, slot)
+             for i in range(0, T, per_call)]
+    offsets = np.cumsum([0] + [len(buf) for buf, _ in parts[:-1]])
+    return (np.concatenate([buf for buf, _ in parts]),
+            np.concatenate([ends + off for (_, ends), off in zip(parts, offsets)]))
+
+
+def format_bytes(table, pieces) -> bytes:
+    """All rows of `format_rows(table, pieces)` joined, as bytes."""
+    return format_rows(table, pieces)[0].tobytes()
+
+
+def format_float(x) -> str:
+    """One value as `format_rows` writes it: repr(float(x))."""
+    return format_bytes(np.array([[x]], dtype=np.float64), (b"", b"")).decode("ascii")
+
+
+def _text_blocks(table, pieces):
+    """The rows of a table as text, (buf, ends) per block of _ROWS rows."""
     for lo in range(0, len(table), _ROWS):
-        yield table[lo:lo + _ROWS].tolist()
+        yield format_rows(table[lo:lo + _ROWS], pieces)
 
+
+# ---- CSV -------------------------------------------------------------------------------
 
 def write_csv(f, chunks, N: int, names=FEEDFORWARD.names):
-    """One header row, t first; '%r' gives the shortest text that round-trips a double."""
+    """One header row, t first; every number as Python's repr writes it (the shortest text
+    that reads back as the same double), formatted in compiled code."""
     f.write((",".join(columns(N, names)) + "\n").encode())
-    row = ",".join(["%r"] * (1 + len(names) * N)) + "\n"
+    pieces = [b""] + [b","] * (len(names) * N) + [b"\n"]
     for part in chunks:
-        for rows in _row_slices(part.table()):
-            f.write("".join(row % tuple(r) for r in rows).encode())
+        for buf, _ in _text_blocks(part.table(), pieces):
+            f.write(buf.data)
 
 
 # ---- MCAP ------------------------------------------------------------------------------
@@ -169,8 +242,6 @@ def joint_state_messages(names, t, position, velocity, effort):
     padding to 8, float64 x N."""
     import struct
 
-    import numpy as np
-
     N = len(names)
     body = bytearray(8) + struct.pack("<I", 1) + b"\0"        # stamp, frame_id ""
 
@@ -201,13 +272,24 @@ def joint_state_messages(names, t, position, velocity, effort):
     return msgs
 
 
+def json_pieces(N: int, names):
+    """The literal text around the numbers of a JSON message {"t":..,"q":[..],...}."""
+    pieces = [b'{"t":']
+    for j, q in enumerate(names):
+        pieces.append(("]," if j else ",").encode() + f'"{q}":['.encode())
+        pieces += [b","] * (N - 1)
+    return pieces + [b"]}"]
+
+
 def write_mcap(f, chunks, robot, traj, attachments=(), layout=FEEDFORWARD, extra=None):
     """One JSON message per sample on the layout's topic, with a jsonschema schema,
-    log_time = publish_time = t in ns; metadata 'ejnea'; the input files attached."""
-    from mcap.writer import CompressionType, Writer
+    log_time = publish_time = t in ns; metadata 'ejnea'; the input files attached.
+    Messages go to the file in bulk: text formatted in compiled code, records and chunks
+    built with arrays (`mcapw`, the same bytes as mcap's own Writer)."""
+    from .mcapw import BulkWriter
 
     N = robot.N
-    w = Writer(f, compression=CompressionType.ZSTD)
+    w = BulkWriter(f)
     w.start(profile="", library=f"ejnea {__version__}")
     schema = w.register_schema(layout.schema_name, "jsonschema",
                                json.dumps(message_schema(robot, layout)).encode())
@@ -216,23 +298,23 @@ def write_mcap(f, chunks, robot, traj, attachments=(), layout=FEEDFORWARD, extra
     if layout is FEEDFORWARD:
         js_schema = w.register_schema(JOINT_STATE, "ros2msg", JOINT_STATE_MSGDEF.encode())
         joint_states = w.register_channel(JOINT_STATES_TOPIC, "cdr", js_schema)
-    arr = "[" + ",".join(["%r"] * N) + "]"
-    template = "{" + ",".join(['"t":%r'] + [f'"{q}":{arr}' for q in layout.names]) + "}"
+    pieces = json_pieces(N, layout.names)
     seq = 0
     for part in chunks:
+        T = len(part.t)
+        ns = np.round(part.t * 1e9).astype(np.int64)
+        seqs = np.arange(seq, seq + T, dtype=np.uint32)
         if joint_states is not None:
             msgs = joint_state_messages(robot.joint_names, part.t, part.theta_m, part.dtheta_m,
                                         part.tau)
-            for k, t in enumerate(part.t.tolist()):
-                ns = round(t * 1e9)
-                w.add_message(joint_states, log_time=ns, data=msgs[k].tobytes(),
-                              publish_time=ns, sequence=seq + k)
-        for rows in _row_slices(part.table()):
-            for r in rows:
-                ns = round(r[0] * 1e9)
-                w.add_message(channel, log_time=ns, data=(template % tuple(r)).encode(),
-                              publish_time=ns, sequence=seq)
-                seq += 1
+            w.add_messages(joint_states, ns, ns, seqs, msgs.reshape(-1),
+                           np.arange(1, T + 1) * msgs.shape[1])
+        lo = 0
+        for buf, ends in _text_blocks(part.table(), pieces):
+            hi = lo + len(ends)
+            w.add_messages(channel, ns[lo:hi], ns[lo:hi], seqs[lo:hi], buf, ends)
+            lo = hi
+        seq += T
     w.add_metadata("ejnea", metadata(robot, traj, layout, extra))
     urdf = robot.source.get("urdf")
     for path in list(attachments) + ([urdf] if urdf else []):
@@ -271,8 +353,6 @@ def read_result(path):
 
 
 def _read_csv(path):
-    import numpy as np
-
     with open(path, encoding="utf-8") as f:
         header = f.readline().strip().split(",")
     if not header or header[0] != "t" or len(header) < 2:
@@ -290,7 +370,6 @@ def _read_csv(path):
 
 
 def _read_mcap(path):
-    import numpy as np
     from mcap.reader import make_reader
 
     with open(path, "rb") as f:
