@@ -95,8 +95,17 @@ def latency(robot):
     tau_e, dtau_e, _ = ej.elastic_torques(robot, *one)
     desired = np.array(one)
     t_ctl = median_time(lambda: fl.torque(0.0, one[0], one[1], tau_e, dtau_e, desired), 200, 20)
-    return {"ejnea, one sample (N,)": t_one,
-            "control step (CRBA + LDL^T + EJNEA2* + EJNEA3* + EJNEA)": t_ctl}
+    out = {"ejnea, one sample (N,)": t_one,
+           "control step (CRBA + LDL^T + EJNEA2* + EJNEA3* + EJNEA)": t_ctl}
+    try:
+        import pinocchio as pin
+    except ImportError:
+        return out
+    model = pinocchio_model(robot)
+    data = model.createData()
+    out["pinocchio rnea, one sample (rigid tau only)"] = median_time(
+        lambda: pin.rnea(model, data, one[0], one[1], one[2]), 200, 20)
+    return out
 
 
 def scaling():
@@ -124,6 +133,30 @@ def command_times():
     t_help = median_time(lambda: subprocess.run([str(exe), "--help"], check=True,
                                                 capture_output=True), 7)
     return {"ejnea feedforward (bundled LWR, wall)": t_ff, "ejnea --help (wall)": t_help}
+
+
+FIRST_RUN = """
+import time, numpy as np
+import ejnea_cli as ej
+from ejnea_cli.control import FeedbackLinearization, Gains
+r = ej.load_robot(%r)
+t0 = time.perf_counter()
+qs = np.zeros((5, 4001, r.N))
+ej.ejnea(r, *qs); ej.ejnea(r, *qs[:, :100]); ej.ejnea(r, *qs[:, 0])
+FeedbackLinearization(r, Gains.from_poles(20.0, r.N)).torque(0.0, qs[0, 0], qs[0, 0], qs[0, 0],
+                                                             qs[0, 0], qs[:, 0])
+print(time.perf_counter() - t0)
+"""
+
+
+def first_run_compile():
+    """numba's first-run compilation of the kernels the API uses (parallel, serial,
+    single sample, control step), timed with an empty cache in a child process."""
+    with tempfile.TemporaryDirectory() as d:
+        env = dict(os.environ, NUMBA_CACHE_DIR=d)
+        p = subprocess.run([sys.executable, "-c", FIRST_RUN % str(LWR)], env=env, check=True,
+                           capture_output=True, text=True)
+    return float(p.stdout.strip())
 
 
 def long_runs():
@@ -155,9 +188,12 @@ def main():
     ap.add_argument("--quick", action="store_true", help="skip the 1-hour runs")
     args = ap.parse_args()
     import numba
+
+    from ejnea_cli.aot import BUILT
     print(f"ejnea {ej.__version__} benchmark: {os.cpu_count()} cores, numba "
           f"{numba.__version__}, {numba.config.NUMBA_NUM_THREADS} threads, "
-          f"{time.strftime('%Y-%m-%d')}")
+          f"{time.strftime('%Y-%m-%d')}; kernels compiled ahead of time at install: "
+          f"{'yes' if BUILT else 'no (pip install . builds them)'}")
     robot = ej.load_robot(LWR)
     print("\nThroughput, LWR (N = 7), us per sample:")
     for k, v in throughput(robot).items():
@@ -177,10 +213,13 @@ def main():
     for k, v in command_times().items():
         print(f"  {k:55s} {v:8.3f}")
     if not args.quick:
+        print(f"\nFirst run after installing (numba compiles the JIT kernels once, then caches "
+              f"them): {first_run_compile():.0f} s")
         engine, rows = long_runs()
         print(f"\nLong runs: 1 h at 1 kHz = 3.6e6 samples x 7 joints (engine alone ~{engine:.1f} s):")
         for fmt, wall, peak, size in rows:
-            print(f"  {fmt:5s} {wall:8.1f} s wall, peak memory {peak:7.0f} MB, file {size:8.0f} MB")
+            print(f"  {fmt:5s} {wall:8.1f} s wall ({wall / engine:4.1f} x the engine), peak memory "
+                  f"{peak:7.0f} MB, file {size:8.0f} MB")
 
 
 if __name__ == "__main__":

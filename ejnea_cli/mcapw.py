@@ -103,11 +103,16 @@ class BulkWriter:
     mcap.writer.Writer with its defaults for the same sequence of calls.
 
     `stream` is a binary file object (or a path, opened here and closed by `finish`);
-    `compression` is "zstd", "lz4" or "" (none)."""
+    `compression` is "zstd", "lz4" or "" (none); `zstd_level` None is the reference's
+    `zstandard.compress` (level 3), else that zstd level (the bytes then differ from the
+    reference's, the records do not)."""
 
-    def __init__(self, stream, chunk_size=1024 * 1024, compression="zstd"):
+    def __init__(self, stream, chunk_size=1024 * 1024, compression="zstd", zstd_level=None):
         if compression not in _COMPRESSORS:
             raise ValueError(f"unknown compression {compression!r} (valid: 'zstd', 'lz4', '')")
+        self._compress = _COMPRESSORS[compression]
+        if compression == "zstd" and zstd_level is not None:
+            self._compress = partial(_zstd_at, zstd_level)
         self._should_close = isinstance(stream, (str, os.PathLike))
         if self._should_close:
             stream = open(stream, "wb")
@@ -251,7 +256,7 @@ class BulkWriter:
 
     def _write_chunks(self, chunks):
         """Compress the chunks on all cores and write each in order."""
-        packed = self._pool.map(partial(_pack, _COMPRESSORS[self._compression]),
+        packed = self._pool.map(partial(_pack, self._compress),
                                 [c.data for c in chunks])
         for chunk, (compressed, crc) in zip(chunks, packed):
             self._write_chunk(chunk, compressed, crc)
@@ -360,6 +365,11 @@ def _message_records(msgs, a, b):
     kernel("textfmt", "scatter_records")(records, starts, header.view(np.uint8).reshape(b - a, -1), msgs.buf,
              msgs.starts[a:b], msgs.ends[a:b])
     return records, starts
+
+
+def _zstd_at(level, data):
+    """zstd at a given level (a compressor per call: they are not shared across threads)."""
+    return zstandard.ZstdCompressor(level=level).compress(data)
 
 
 def _pack(compress, data):

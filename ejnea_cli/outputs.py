@@ -272,6 +272,11 @@ def joint_state_messages(names, t, position, velocity, effort):
     return msgs
 
 
+# zstd level 1, not the library's default 3: on these number texts it is ~2.5 times as
+# fast and compresses better (3.5 : 1 against 3.1 : 1 on the LWR's messages)
+ZSTD_LEVEL = 1
+
+
 def json_pieces(N: int, names):
     """The literal text around the numbers of a JSON message {"t":..,"q":[..],...}."""
     pieces = [b'{"t":']
@@ -289,7 +294,7 @@ def write_mcap(f, chunks, robot, traj, attachments=(), layout=FEEDFORWARD, extra
     from .mcapw import BulkWriter
 
     N = robot.N
-    w = BulkWriter(f)
+    w = BulkWriter(f, zstd_level=ZSTD_LEVEL)
     w.start(profile="", library=f"ejnea {__version__}")
     schema = w.register_schema(layout.schema_name, "jsonschema",
                                json.dumps(message_schema(robot, layout)).encode())

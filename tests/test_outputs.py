@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import ejnea_cli
+from ejnea_cli import outputs
 from conftest import LWR, LWR_TRAJ, PLANAR, PLANAR_TRAJ
 from ejnea_cli.nominal import feedforward_chunks
 from ejnea_cli.outputs import (FEEDFORWARD, JOINT_STATE, JOINT_STATE_MSGDEF, JOINT_STATES_TOPIC,
@@ -72,14 +73,39 @@ def test_csv_bytes_equal_percent_r_formatting(robot_file, traj_file, chunk):
 
 
 @pytest.mark.parametrize("robot_file, traj_file, chunk", CASES)
-def test_mcap_bytes_equal_mcaps_own_writer(robot_file, traj_file, chunk):
-    """Chunks of the result (the CLI's are 10000 samples) and the writer's 1 MiB chunks
-    fall at different places; the bytes are the same anyway."""
+def test_mcap_bytes_equal_mcaps_own_writer(robot_file, traj_file, chunk, monkeypatch):
+    """With the library's zstd level, the file is byte for byte what mcap's Writer writes.
+    Chunks of the result (the CLI's are 10000 samples) and the writer's 1 MiB chunks fall
+    at different places; the bytes are the same anyway."""
     robot = ejnea_cli.load_robot(robot_file)
     traj = ejnea_cli.load_trajectory(traj_file)
+    monkeypatch.setattr(outputs, "ZSTD_LEVEL", None)
     f = io.BytesIO()
     write_mcap(f, feedforward_chunks(robot, traj, chunk=chunk), robot, traj)
     assert f.getvalue() == reference_mcap(feedforward_chunks(robot, traj, chunk=chunk), robot, traj)
+
+
+def records(data):
+    """Everything an MCAP holds but its compressed bytes: messages, schemas, channels,
+    metadata, statistics (chunk CRCs checked on the way)."""
+    from mcap.reader import make_reader
+
+    reader = make_reader(io.BytesIO(data), validate_crcs=True)
+    msgs = [(c.topic, m.sequence, m.log_time, m.publish_time, m.data)
+            for _, c, m in reader.iter_messages(log_time_order=False)]
+    summary = reader.get_summary()
+    meta = [(m.name, m.metadata) for m in reader.iter_metadata()]
+    return msgs, summary.schemas, summary.channels, summary.statistics, meta
+
+
+def test_mcap_at_zstd_level_1_holds_the_same_records(monkeypatch):
+    """The written file (zstd level 1) holds exactly the reference's records."""
+    robot = ejnea_cli.load_robot(LWR)
+    traj = ejnea_cli.load_trajectory(LWR_TRAJ)
+    f = io.BytesIO()
+    write_mcap(f, feedforward_chunks(robot, traj, chunk=97), robot, traj)
+    assert records(f.getvalue()) == records(reference_mcap(feedforward_chunks(robot, traj, chunk=97),
+                                                           robot, traj))
 
 
 def test_joint_state_messages_equal_the_ros2_encoder(rng):
