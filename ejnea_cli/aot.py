@@ -2,16 +2,16 @@
 
 Loading numba costs about half a second before the first compiled call, even with its
 on-disk cache, which is most of a short `ejnea feedforward`.  So `pip install` also
-compiles the serial kernels below, from the same source in `kernels`, into the extension
-module `ejnea_cli._aot` with numba's ahead-of-time compiler (numba.pycc, run by
-setup.py).  `engine` uses that module when it is there; it loads in about a millisecond
-and needs no numba.  The parallel kernel, the single-sample path, the controller and the plant
-stay with numba's just-in-time compiler (their cost is per call, not start-up), and so
-does everything when the extension was not built (an editable checkout, no C compiler:
-the build is optional).
+compiles the serial kernels in EXPORTS, from the same source in `kernels` and `textfmt`,
+into the extension module `ejnea_cli._aot` with numba's ahead-of-time compiler
+(numba.pycc, run by setup.py).  `kernel()` hands out that module's functions when it is
+there: it loads in about a millisecond and needs no numba.  The parallel kernels, the
+single-sample path, the controller and the plant stay with numba's just-in-time compiler
+(their cost is per call, not start-up), and so does everything when the extension was
+not built (the build is optional, e.g. without a C compiler).
 
-Every array is typed with layout 'A' (any strides): the ahead-of-time wrappers check
-types, not layouts, so that is the one safe choice.
+Every array is typed with layout 'A' (any strides), so the build takes whatever views
+the Python side passes.
 """
 from __future__ import annotations
 
