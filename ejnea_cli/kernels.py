@@ -280,16 +280,17 @@ def tau_e_kernel_parallel(jtype, R_tree, p_tree, mass, com, inertia, gravity, wr
 
 @njit(cache=True)
 def tau_e_samples(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, P, out):
-    """The same, one sample at a time (a controller's call): with the lane count 1 and the
-    order P given as constants, numba compiles the recursion specialised for them, which
-    for a single sample is about twice as fast as the general block."""
+    """The same, one sample at a time (a controller's call).  For the full order P = 2,
+    the lane count 1 and the order are given as constants, so numba compiles the recursion
+    specialised for them (unrolled), which for one sample is about twice as fast as the
+    general block; the cheaper orders 0 and 1 use the general block (one specialisation
+    less to compile)."""
     for t in range(Q.shape[0]):
-        if P == 0:
-            _block(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, t, 1, 1, out)
-        elif P == 1:
-            _block(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, t, 1, 2, out)
-        else:
+        if P == 2:
             _block(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, t, 1, 3, out)
+        else:
+            tau_e_kernel(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip,
+                         Q[t:t + 1], P, out[t:t + 1])
 
 
 # ---- the motor side (7)-(10), (42)-(43), outside the link recursion -------------------
