@@ -288,9 +288,9 @@ def tau_e_samples(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip
     for t in range(Q.shape[0]):
         if P == 2:
             _block(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, t, 1, 3, out)
-        else:
-            tau_e_kernel(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip,
-                         Q[t:t + 1], P, out[t:t + 1])
+        else:   # lanes min(1, ...) == 1 as a run-time value: the general block's compilation
+            _block(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, t,
+                   min(1, Q.shape[0] - t), P + 1, out)
 
 
 # ---- the motor side (7)-(10), (42)-(43), outside the link recursion -------------------
