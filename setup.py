@@ -6,6 +6,11 @@ import sys
 from setuptools import setup
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from ejnea_cli.aot import extension  # noqa: E402
+try:
+    from ejnea_cli.aot import extension  # noqa: E402
 
-setup(ext_modules=[extension()])
+    ext_modules = [extension()]          # optional: a failed compile is skipped
+except ImportError:                      # a numba without pycc: the JIT serves everything
+    ext_modules = []
+
+setup(ext_modules=ext_modules)
