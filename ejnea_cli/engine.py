@@ -48,8 +48,8 @@ def tau_e_derivatives(robot: Robot, qs, tip_wrench=None, threads=None) -> np.nda
         run = jit("kernels").tau_e_kernel_parallel
     else:
         run = kernel("kernels", "tau_e_kernel")
-    run(robot.joint_type, robot.R_tree, robot.p_tree, robot.mass, robot.com,
-           robot.inertia, robot.gravity, tip_wrench_in_last_joint(robot, tip_wrench), Q, P, out)
+    run(robot.joint_type, robot.R_tree, robot.p_tree, robot.mass, robot.com, robot.inertia,
+        robot.gravity, tip_wrench_in_last_joint(robot, tip_wrench), Q, P, out)
     return np.moveaxis(out, -1, 0)
 
 

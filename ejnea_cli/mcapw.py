@@ -362,8 +362,9 @@ def _message_records(msgs, a, b):
     header["log_time"] = msgs.log_times[a:b]
     header["publish_time"] = msgs.publish_times[a:b]
     records = np.empty(starts[-1], np.uint8)
-    kernel("textfmt", "scatter_records")(records, starts, header.view(np.uint8).reshape(b - a, -1), msgs.buf,
-             msgs.starts[a:b], msgs.ends[a:b])
+    scatter = kernel("textfmt", "scatter_records")
+    scatter(records, starts, header.view(np.uint8).reshape(b - a, -1), msgs.buf,
+            msgs.starts[a:b], msgs.ends[a:b])
     return records, starts
 
 

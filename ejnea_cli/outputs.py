@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
+from .aot import jit, kernel, numba_loaded
 from .errors import OutputError
 from .nominal import QUANTITIES
 
@@ -125,8 +126,6 @@ def _format_call(bits, piece_bytes, starts, slot):
     """One compiled call: (buf, ends) for the rows of `bits`.  The buffers come from
     numpy, which backs large ones with huge pages (far fewer page faults); buf has the
     largest possible size and only its front, returned, is touched."""
-    from .aot import jit, kernel, numba_loaded
-
     T = bits.shape[0]
     block = max(1, _BLOCK_BYTES // max(slot, 1))
     scratch = np.empty(min(T, block) * slot, np.uint8)
