@@ -32,6 +32,7 @@ _MOTOR = f"{_A1}, {_A1}, {_A1}, {_A2}"                                   # B, F,
 # name: (module of kernels, signature)
 EXPORTS = {
     "tau_e_kernel": ("kernels", f"void({_MODEL}, {_A3}, int64, {_A3})"),
+    "ejnea_kernel": ("kernels", f"void({_MODEL}, {_MOTOR}, {', '.join([_A2] * 6)})"),
     "motor_layer_kernel": ("kernels", f"void({_MOTOR}, {', '.join([_A2] * 6)}, {_A3})"),
     "format_kernel": ("textfmt", "void(uint64[:, :], uint8[:], int64[:], int64, int64, "
                                  "uint8[:], uint8[:], int64[:])"),

@@ -9,13 +9,19 @@ comes back as (N,).
 """
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 
 from .aot import jit, kernel, numba_loaded
 from .model import Robot
 
-PARALLEL_FROM = 2048          # samples from which blocks are spread over the cores
+PARALLEL_FROM = 2048          # samples from which parts of a batch run on all cores
 COLD_PARALLEL_FROM = 200_000  # the same while numba is not loaded yet (loading it costs ~0.5 s)
+BLOCK = 32                    # parts begin at whole blocks of kernels.LANES samples
+CORES = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+_POOL = []
 
 
 def use_threads(T: int) -> bool:
@@ -44,13 +50,27 @@ def tau_e_derivatives(robot: Robot, qs, tip_wrench=None, threads=None) -> np.nda
     Q = np.ascontiguousarray(np.stack([np.asarray(x, float) for x in qs], axis=-1))
     P = Q.shape[-1] - 3
     out = np.empty(Q.shape[:2] + (P + 1,))
+    model = (robot.joint_type, robot.R_tree, robot.p_tree, robot.mass, robot.com,
+             robot.inertia, robot.gravity, tip_wrench_in_last_joint(robot, tip_wrench))
     if use_threads(Q.shape[0]) if threads is None else threads:
-        run = jit("kernels").tau_e_kernel_parallel
+        run = jit("kernels").tau_e_kernel
+        _on_all_cores(Q.shape[0], lambda a, b: run(*model, Q[a:b], P, out[a:b]))
     else:
-        run = kernel("kernels", "tau_e_kernel")
-    run(robot.joint_type, robot.R_tree, robot.p_tree, robot.mass, robot.com, robot.inertia,
-        robot.gravity, tip_wrench_in_last_joint(robot, tip_wrench), Q, P, out)
+        kernel("kernels", "tau_e_kernel")(*model, Q, P, out)
     return np.moveaxis(out, -1, 0)
+
+
+def _on_all_cores(T: int, run) -> None:
+    """run(a, b) on samples a..b-1, for one part of the T samples per core at once (the
+    compiled kernels release the GIL); this thread takes the last part."""
+    cuts = [min(T, T * k // CORES // BLOCK * BLOCK) for k in range(CORES)] + [T]
+    parts = [(a, b) for a, b in zip(cuts, cuts[1:]) if b > a] or [(0, T)]
+    if not _POOL:
+        _POOL.append(ThreadPoolExecutor(max(1, CORES - 1), thread_name_prefix="ejnea"))
+    jobs = [_POOL[0].submit(run, a, b) for a, b in parts[:-1]]
+    run(*parts[-1])
+    for job in jobs:
+        job.result()
 
 
 def _batched(qs):
@@ -113,18 +133,19 @@ def motor_layer(robot: Robot, q, dq, ddq, tau_e, dtau_e, ddtau_e):
 
 def ejnea(robot: Robot, q, dq, ddq, d3q, d4q, tip_wrench=None) -> np.ndarray:
     """tau_d = EJNEA(q_d, q_d', q_d'', q_d''', q_d'''') (44), shaped like q."""
-    q = np.asarray(q, dtype=float)
-    if q.ndim == 1 and tip_wrench is None:
-        # one sample, as a controller calls it: a single compiled call, no array glue
-        tau = np.empty((1, q.shape[0]))
-        jit("kernels").ejnea_tau(robot.joint_type, robot.R_tree, robot.p_tree, robot.mass, robot.com,
-                  robot.inertia, robot.gravity, _NO_WRENCH, robot.B, robot.F, robot.K,
-                  robot.spring, q[None],
-                  *(np.asarray(x, dtype=float)[None] for x in (dq, ddq, d3q, d4q)), tau)
-        return tau[0]
-    tau_e, dtau_e, ddtau_e = elastic_torques(robot, q, dq, ddq, d3q, d4q, tip_wrench)
-    return motor_layer(robot, q, np.asarray(dq, float), np.asarray(ddq, float),
-                       tau_e, dtau_e, ddtau_e)[3]
+    qs, single = _batched((q, dq, ddq, d3q, d4q))
+    qs = [np.ascontiguousarray(x) for x in qs]
+    tau = np.empty(qs[0].shape)
+    args = (robot.joint_type, robot.R_tree, robot.p_tree, robot.mass, robot.com, robot.inertia,
+            robot.gravity, tip_wrench_in_last_joint(robot, tip_wrench), robot.B, robot.F,
+            robot.K, robot.spring)
+    T = tau.shape[0]
+    if use_threads(T):
+        run = jit("kernels").ejnea_kernel
+        _on_all_cores(T, lambda a, b: run(*args, *(x[a:b] for x in qs), tau[a:b]))
+    else:
+        kernel("kernels", "ejnea_kernel")(*args, *qs, tau)
+    return tau[0] if single else tau
 
 
 def rigid_torque(robot: Robot, q, dq, ddq, tip_wrench=None) -> np.ndarray:

@@ -42,10 +42,9 @@ prismatic one; a_0 = -g (gravity as a base acceleration).  Their derivatives
 derivative of E_i comes from those of cos(theta_i) and sin(theta_i).
 """
 from __future__ import annotations
-from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from .model import PRISMATIC
 
@@ -53,244 +52,249 @@ _BINOM = np.array([[1.0, 0.0, 0.0, 0.0],
                    [1.0, 1.0, 0.0, 0.0],
                    [1.0, 2.0, 1.0, 0.0],
                    [1.0, 3.0, 3.0, 1.0]])
-LANES = 32   # samples processed side by side: every helper loops over them innermost (SIMD)
+LANES = 32   # samples processed side by side: every helper loops over them (SIMD)
+
+# The work array of a block, S[j, slot] = one derivative sequence (K, 3, lanes) of body j
+# (j = 0 the base, j = N the tip): w, al, a (17)-(21); f, n (33)-(36), F, N (27), (30),
+# r_j, and three scratch sequences.  Its shape is a compile-time constant apart from N, so
+# the distance between any two sequences a helper touches is a constant: the compiler
+# then knows they do not overlap and vectorises over the lanes without run-time checks.
+# The helpers below are inlined into `_blocks`: the Leibniz sums by numba (their unrolled
+# sums vectorise best that way), the plain maps by LLVM (forceinline; cheaper to compile).
+SLOTS = 11
+W, AL, A, FJ, NJ, FC, NC, R, T1, T2, EW = range(SLOTS)
 
 
 @njit(cache=True, inline="always")
 def _cross(a, b, out, K, L):
     """out^(k) += (a x b)^(k) = sum_j C(k, j) a^(j) x b^(k-j)   (Leibniz)."""
-    for k in range(K):
-        for j in range(k + 1):
-            c = _BINOM[k, j]
-            m = k - j
-            for l in range(L):
-                out[k, 0, l] += c * (a[j, 1, l] * b[m, 2, l] - a[j, 2, l] * b[m, 1, l])
-                out[k, 1, l] += c * (a[j, 2, l] * b[m, 0, l] - a[j, 0, l] * b[m, 2, l])
-                out[k, 2, l] += c * (a[j, 0, l] * b[m, 1, l] - a[j, 1, l] * b[m, 0, l])
+    for l in range(L):
+        for k in range(K):
+            s0 = s1 = s2 = 0.0
+            for j in range(k + 1):
+                c = _BINOM[k, j]
+                m = k - j
+                s0 += c * (a[j, 1, l] * b[m, 2, l] - a[j, 2, l] * b[m, 1, l])
+                s1 += c * (a[j, 2, l] * b[m, 0, l] - a[j, 0, l] * b[m, 2, l])
+                s2 += c * (a[j, 0, l] * b[m, 1, l] - a[j, 1, l] * b[m, 0, l])
+            out[k, 0, l] += s0
+            out[k, 1, l] += s1
+            out[k, 2, l] += s2
 
 
 @njit(cache=True, inline="always")
 def _cross_c(a, c, out, K, L, sign):
     """out^(k) += sign * a^(k) x c, c a constant vector (sign = -1: c x a^(k))."""
     c0, c1, c2 = sign * c[0], sign * c[1], sign * c[2]
-    for k in range(K):
-        for l in range(L):
-            out[k, 0, l] += a[k, 1, l] * c2 - a[k, 2, l] * c1
-            out[k, 1, l] += a[k, 2, l] * c0 - a[k, 0, l] * c2
-            out[k, 2, l] += a[k, 0, l] * c1 - a[k, 1, l] * c0
+    for l in range(L):
+        for k in range(K):
+            a0, a1, a2 = a[k, 0, l], a[k, 1, l], a[k, 2, l]
+            out[k, 0, l] += a1 * c2 - a2 * c1
+            out[k, 1, l] += a2 * c0 - a0 * c2
+            out[k, 2, l] += a0 * c1 - a1 * c0
+
+
+@njit(cache=True, forceinline=True)
+def _matrix(M):
+    return M[0, 0], M[0, 1], M[0, 2], M[1, 0], M[1, 1], M[1, 2], M[2, 0], M[2, 1], M[2, 2]
 
 
 @njit(cache=True, inline="always")
-def _to_child(R, c, s, x, out, y, K, L):
-    """out^(k) = (E x)^(k), E = Rz(theta)^T R^T; c, s (K, L): derivatives of cos, sin theta."""
-    for k in range(K):
-        for l in range(L):
-            out[k, 0, l] = out[k, 1, l] = 0.0
-    for m in range(K):
-        for l in range(L):
-            x0, x1, x2 = x[m, 0, l], x[m, 1, l], x[m, 2, l]
-            y[0, l] = R[0, 0] * x0 + R[1, 0] * x1 + R[2, 0] * x2
-            y[1, l] = R[0, 1] * x0 + R[1, 1] * x1 + R[2, 1] * x2
-            out[m, 2, l] = R[0, 2] * x0 + R[1, 2] * x1 + R[2, 2] * x2
-        for j in range(K - m):
-            b = _BINOM[m + j, j]
-            for l in range(L):
-                out[m + j, 0, l] += b * (c[j, l] * y[0, l] + s[j, l] * y[1, l])
-                out[m + j, 1, l] += b * (c[j, l] * y[1, l] - s[j, l] * y[0, l])
+def _to_child(R, c, s, x, out, K, L):
+    """out^(k) = (E x)^(k), E = Rz(theta)^T R^T; c, s (K, lanes): derivatives of cos,
+    sin theta."""
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = _matrix(R)
+    for l in range(L):
+        for k in range(K):
+            o0 = o1 = 0.0
+            for m in range(k + 1):                    # (Rz^T)^(k-m) (R^T x)^(m)
+                x0, x1, x2 = x[m, 0, l], x[m, 1, l], x[m, 2, l]
+                y0 = r00 * x0 + r10 * x1 + r20 * x2
+                y1 = r01 * x0 + r11 * x1 + r21 * x2
+                b = _BINOM[k, m]
+                o0 += b * (c[k - m, l] * y0 + s[k - m, l] * y1)
+                o1 += b * (c[k - m, l] * y1 - s[k - m, l] * y0)
+            out[k, 0, l] = o0
+            out[k, 1, l] = o1
+            out[k, 2, l] = r02 * x[k, 0, l] + r12 * x[k, 1, l] + r22 * x[k, 2, l]
 
 
 @njit(cache=True, inline="always")
-def _to_parent(R, c, s, x, out, y, K, L):
+def _to_parent(R, c, s, x, out, K, L):
     """out^(k) = (E^T x)^(k), E^T = R Rz(theta)."""
-    for k in range(K):
-        for l in range(L):
-            y[0, l] = y[1, l] = 0.0
-        for j in range(k + 1):
-            b = _BINOM[k, j]
-            m = k - j
-            for l in range(L):
-                y[0, l] += b * (c[j, l] * x[m, 0, l] - s[j, l] * x[m, 1, l])
-                y[1, l] += b * (s[j, l] * x[m, 0, l] + c[j, l] * x[m, 1, l])
-        for l in range(L):
-            y0, y1, y2 = y[0, l], y[1, l], x[k, 2, l]
-            out[k, 0, l] = R[0, 0] * y0 + R[0, 1] * y1 + R[0, 2] * y2
-            out[k, 1, l] = R[1, 0] * y0 + R[1, 1] * y1 + R[1, 2] * y2
-            out[k, 2, l] = R[2, 0] * y0 + R[2, 1] * y1 + R[2, 2] * y2
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = _matrix(R)
+    for l in range(L):
+        for k in range(K):
+            y0 = y1 = 0.0
+            for j in range(k + 1):                    # (Rz x)^(k) by Leibniz
+                b = _BINOM[k, j]
+                m = k - j
+                y0 += b * (c[j, l] * x[m, 0, l] - s[j, l] * x[m, 1, l])
+                y1 += b * (s[j, l] * x[m, 0, l] + c[j, l] * x[m, 1, l])
+            y2 = x[k, 2, l]
+            out[k, 0, l] = r00 * y0 + r01 * y1 + r02 * y2
+            out[k, 1, l] = r10 * y0 + r11 * y1 + r12 * y2
+            out[k, 2, l] = r20 * y0 + r21 * y1 + r22 * y2
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _inertia_times(I, x, out, K, L):
     """out^(k) = I x^(k), I a constant 3x3."""
-    for k in range(K):
-        for l in range(L):
+    i00, i01, i02, i10, i11, i12, i20, i21, i22 = _matrix(I)
+    for l in range(L):
+        for k in range(K):
             x0, x1, x2 = x[k, 0, l], x[k, 1, l], x[k, 2, l]
-            out[k, 0, l] = I[0, 0] * x0 + I[0, 1] * x1 + I[0, 2] * x2
-            out[k, 1, l] = I[1, 0] * x0 + I[1, 1] * x1 + I[1, 2] * x2
-            out[k, 2, l] = I[2, 0] * x0 + I[2, 1] * x1 + I[2, 2] * x2
+            out[k, 0, l] = i00 * x0 + i01 * x1 + i02 * x2
+            out[k, 1, l] = i10 * x0 + i11 * x1 + i12 * x2
+            out[k, 2, l] = i20 * x0 + i21 * x1 + i22 * x2
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _add(a, b, out, K, L, scale):
     """out^(k) = a^(k) + scale * b^(k)."""
-    for k in range(K):
-        for e in range(3):
-            for l in range(L):
+    for l in range(L):
+        for k in range(K):
+            for e in range(3):
                 out[k, e, l] = a[k, e, l] + scale * b[k, e, l]
 
 
+@njit(cache=True, forceinline=True)
+def _set(out, v, K, L):
+    """out^(0) = v, out^(k) = 0 for k > 0 (a constant vector)."""
+    for l in range(L):
+        for k in range(K):
+            for e in range(3):
+                out[k, e, l] = v[e] if k == 0 else 0.0
+
+
 @njit(cache=True)
-def _block(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, lo, L, K, out):
-    """tau_e^(0..K-1) for samples lo..lo+L-1 of Q (T, N, K+2) into out (T, N, K)."""
-    N = Q.shape[1]
-    V = K * 3 * L                    # one derivative sequence of a 3-vector
-    buf = np.zeros(2 * N * (K + 2) * L + 2 * N * K * L + (8 * N + 8) * V + 2 * L)
-    o = 0                            # (one allocation, carved into the buffers below)
-    th = buf[o:o + N * (K + 2) * L].reshape((N, K + 2, L))   # theta^(k): revolute q^(k), else 0
-    o += N * (K + 2) * L
-    dd = buf[o:o + N * (K + 2) * L].reshape((N, K + 2, L))   # d^(k): prismatic q^(k), else 0
-    o += N * (K + 2) * L
-    cs = buf[o:o + 2 * N * K * L].reshape((N, 2, K, L))      # cos(theta)^(k), sin(theta)^(k)
-    o += 2 * N * K * L
-    r = buf[o:o + N * V].reshape((N, K, 3, L))               # r_i^(k), origin of J_i in i-1
-    o += N * V
-    w = buf[o:o + (N + 1) * V].reshape((N + 1, K, 3, L))     # angular velocity, 0 = base
-    o += (N + 1) * V
-    al = buf[o:o + (N + 1) * V].reshape((N + 1, K, 3, L))    # angular acceleration
-    o += (N + 1) * V
-    acc = buf[o:o + (N + 1) * V].reshape((N + 1, K, 3, L))   # origin acceleration (with -g)
-    o += (N + 1) * V
-    F = buf[o:o + N * V].reshape((N, K, 3, L))
-    o += N * V
-    Nm = buf[o:o + N * V].reshape((N, K, 3, L))
-    o += N * V
-    f = buf[o:o + (N + 1) * V].reshape((N + 1, K, 3, L))     # index N = tip
-    o += (N + 1) * V
-    n = buf[o:o + (N + 1) * V].reshape((N + 1, K, 3, L))
-    o += (N + 1) * V
-    t1 = buf[o:o + V].reshape((K, 3, L))
-    t2 = buf[o + V:o + 2 * V].reshape((K, 3, L))
-    ew = buf[o + 2 * V:o + 3 * V].reshape((K, 3, L))
-    y = buf[o + 3 * V:o + 3 * V + 2 * L].reshape((2, L))
-    for e in range(3):
-        for l in range(L):
-            acc[0, 0, e, l] = -gravity[e]                                  # a_0 = -g
-            f[N, 0, e, l] = wrench_tip[e]
-            n[N, 0, e, l] = wrench_tip[3 + e]
-    for i in range(N):
-        q = dd[i] if jtype[i] == PRISMATIC else th[i]
-        for k in range(K + 2):
-            for l in range(L):
-                q[k, l] = Q[lo + l, i, k]
-        c, s = cs[i, 0], cs[i, 1]
-        for l in range(L):
-            c[0, l], s[0, l] = np.cos(th[i, 0, l]), np.sin(th[i, 0, l])
-        for k in range(K - 1):                        # c' = -s theta', s' = c theta'
-            for j in range(k + 1):
-                b = _BINOM[k, j]
+def _blocks(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, K, lanes, out):
+    """tau_e^(0..K-1) for every sample of Q (T, N, K+2) into out (T, N, K), in blocks of
+    `lanes` samples.  K and lanes are compile-time constants (numba compiles one version
+    for each), so the work arrays have constant strides.  S: the work array; QD (N, 2, K+2,
+    lanes): theta^(k) (revolute q^(k), else 0) and d^(k) (prismatic q^(k), else 0); CS
+    (N, 2, K, lanes): cos(theta)^(k), sin(theta)^(k)."""
+    T, N = Q.shape[0], Q.shape[1]
+    S = np.empty((N + 1, SLOTS, K, 3, lanes))
+    QD = np.empty((N, 2, K + 2, lanes))
+    CS = np.empty((N, 2, K, lanes))
+    zero = np.zeros(3)
+    for lo in range(0, T, lanes):
+        L = min(lanes, T - lo)
+        _set(S[0, W], zero, K, L)
+        _set(S[0, AL], zero, K, L)
+        _set(S[0, A], -gravity, K, L)                                        # a_0 = -g
+        _set(S[N, FJ], wrench_tip[:3], K, L)
+        _set(S[N, NJ], wrench_tip[3:], K, L)
+        for i in range(N):
+            QD[i] = 0.0
+            CS[i] = 0.0
+            q = QD[i, 1] if jtype[i] == PRISMATIC else QD[i, 0]
+            for k in range(K + 2):
                 for l in range(L):
-                    c[k + 1, l] -= b * th[i, k - j + 1, l] * s[j, l]
-                    s[k + 1, l] += b * th[i, k - j + 1, l] * c[j, l]
-    # ---- forward recursion, base to tip: (17)-(26) ---------------------------------
-    for i in range(N):
-        pris = jtype[i] == PRISMATIC
-        c, s = cs[i, 0], cs[i, 1]
-        # parent side of (21): a + al x r + w x (w x r), in body i-1
-        _add(acc[i], acc[i], t2, K, L, 0.0)
-        t1[:] = 0.0
-        if pris:                                      # r_i = p_tree + d_i R_tree z moves
-            for k in range(K):
-                for e in range(3):
+                    q[k, l] = Q[lo + l, i, k]
+            th, c, s = QD[i, 0], CS[i, 0], CS[i, 1]
+            for l in range(L):
+                c[0, l], s[0, l] = np.cos(th[0, l]), np.sin(th[0, l])
+            for k in range(K - 1):                        # c' = -s theta', s' = c theta'
+                for j in range(k + 1):
+                    b = _BINOM[k, j]
                     for l in range(L):
-                        r[i, k, e, l] = R_tree[i, e, 2] * dd[i, k, l] + (p_tree[i, e] if k == 0 else 0.0)
-            _cross(w[i], r[i], t1, K, L)
-            _cross(al[i], r[i], t2, K, L)
-        else:
-            _cross_c(w[i], p_tree[i], t1, K, L, 1.0)
-            _cross_c(al[i], p_tree[i], t2, K, L, 1.0)
-        _cross(w[i], t1, t2, K, L)
-        _to_child(R_tree[i], c, s, t2, acc[i + 1], y, K, L)
-        _to_child(R_tree[i], c, s, w[i], ew, y, K, L)
-        _to_child(R_tree[i], c, s, al[i], al[i + 1], y, K, L)
-        _add(ew, ew, w[i + 1], K, L, 0.0)
-        for k in range(K):
-            for l in range(L):
-                w[i + 1, k, 2, l] += th[i, k + 1, l]                      # (17)
-                al[i + 1, k, 2, l] += th[i, k + 2, l]                     # (18)
-                acc[i + 1, k, 2, l] += dd[i, k + 2, l]                    # (21)
-            for j in range(k + 1):
-                b = _BINOM[k, j]
-                for l in range(L):
-                    bt, bd = b * th[i, k - j + 1, l], 2.0 * b * dd[i, k - j + 1, l]
-                    al[i + 1, k, 0, l] += bt * ew[j, 1, l]                # (E w) x theta' z
-                    al[i + 1, k, 1, l] -= bt * ew[j, 0, l]
-                    acc[i + 1, k, 0, l] += bd * w[i + 1, j, 1, l]         # 2 w x d' z
-                    acc[i + 1, k, 1, l] -= bd * w[i + 1, j, 0, l]
-        # (22) CoM acceleration, (27)-(29) force, (30)-(32) moment
-        t1[:] = 0.0
-        _cross_c(w[i + 1], com[i], t1, K, L, 1.0)
-        _add(acc[i + 1], acc[i + 1], t2, K, L, 0.0)
-        _cross_c(al[i + 1], com[i], t2, K, L, 1.0)
-        _cross(w[i + 1], t1, t2, K, L)
-        _add(t2, t2, F[i], K, L, mass[i] - 1.0)                           # F = m a_c
-        _inertia_times(inertia[i], al[i + 1], Nm[i], K, L)
-        _inertia_times(inertia[i], w[i + 1], t1, K, L)
-        _cross(w[i + 1], t1, Nm[i], K, L)
-    # ---- backward recursion, tip to base: (33)-(41) --------------------------------
-    for i in range(N - 1, -1, -1):
-        if i == N - 1:
-            _add(f[N], f[N], t1, K, L, 0.0)
-            _add(n[N], n[N], t2, K, L, 0.0)
-        else:
-            c, s = cs[i + 1, 0], cs[i + 1, 1]
-            _to_parent(R_tree[i + 1], c, s, f[i + 1], t1, y, K, L)
-            _to_parent(R_tree[i + 1], c, s, n[i + 1], t2, y, K, L)
-            if jtype[i + 1] == PRISMATIC:
-                _cross(r[i + 1], t1, t2, K, L)
+                        c[k + 1, l] -= b * th[k - j + 1, l] * s[j, l]
+                        s[k + 1, l] += b * th[k - j + 1, l] * c[j, l]
+        # ---- forward recursion, base to tip: (17)-(26) ---------------------------------
+        for i in range(N):
+            th, dd, c, s = QD[i, 0], QD[i, 1], CS[i, 0], CS[i, 1]
+            w, al, acc = S[i, W], S[i, AL], S[i, A]                       # body i-1
+            w1, al1, acc1 = S[i + 1, W], S[i + 1, AL], S[i + 1, A]        # body i
+            r, t1, t2, ew = S[i, R], S[i, T1], S[i, T2], S[i, EW]
+            # parent side of (21): a + al x r + w x (w x r), in body i-1
+            _set(t1, zero, K, L)
+            _add(acc, acc, t2, K, L, 0.0)
+            if jtype[i] == PRISMATIC:                     # r_i = p_tree + d_i R_tree z moves
+                for e in range(3):
+                    rz, pe = R_tree[i, e, 2], p_tree[i, e]
+                    for l in range(L):
+                        for k in range(K):
+                            r[k, e, l] = rz * dd[k, l] + (pe if k == 0 else 0.0)
+                _cross(w, r, t1, K, L)
+                _cross(al, r, t2, K, L)
             else:
-                _cross_c(t1, p_tree[i + 1], t2, K, L, -1.0)
-        _add(t1, F[i], f[i], K, L, 1.0)                                   # (33)-(35)
-        _add(t2, Nm[i], n[i], K, L, 1.0)                                  # (36)-(38)
-        _cross_c(F[i], com[i], n[i], K, L, -1.0)                          # + p_ci x F_i
-        side = f[i] if jtype[i] == PRISMATIC else n[i]
-        for k in range(K):
+                _cross_c(w, p_tree[i], t1, K, L, 1.0)
+                _cross_c(al, p_tree[i], t2, K, L, 1.0)
+            _cross(w, t1, t2, K, L)
+            _to_child(R_tree[i], c, s, t2, acc1, K, L)
+            _to_child(R_tree[i], c, s, w, ew, K, L)
+            _to_child(R_tree[i], c, s, al, al1, K, L)
+            _add(ew, ew, w1, K, L, 0.0)
             for l in range(L):
-                out[lo + l, i, k] = side[k, 2, l]                         # (39)-(41)
+                for k in range(K):
+                    w1[k, 2, l] += th[k + 1, l]                               # (17)
+                    al1[k, 2, l] += th[k + 2, l]                              # (18)
+                    acc1[k, 2, l] += dd[k + 2, l]                             # (21)
+                    for j in range(k + 1):
+                        b = _BINOM[k, j]
+                        bt, bd = b * th[k - j + 1, l], 2.0 * b * dd[k - j + 1, l]
+                        al1[k, 0, l] += bt * ew[j, 1, l]                      # (E w) x theta' z
+                        al1[k, 1, l] -= bt * ew[j, 0, l]
+                        acc1[k, 0, l] += bd * w1[j, 1, l]                     # 2 w x d' z
+                        acc1[k, 1, l] -= bd * w1[j, 0, l]
+            # (22) CoM acceleration, (27)-(29) force, (30)-(32) moment
+            _set(t1, zero, K, L)
+            _cross_c(w1, com[i], t1, K, L, 1.0)
+            _add(acc1, acc1, t2, K, L, 0.0)
+            _cross_c(al1, com[i], t2, K, L, 1.0)
+            _cross(w1, t1, t2, K, L)
+            _add(t2, t2, S[i, FC], K, L, mass[i] - 1.0)                      # F = m a_c
+            _inertia_times(inertia[i], al1, S[i, NC], K, L)
+            _inertia_times(inertia[i], w1, t1, K, L)
+            _cross(w1, t1, S[i, NC], K, L)
+        # ---- backward recursion, tip to base: (33)-(41) --------------------------------
+        for i in range(N - 1, -1, -1):
+            t1, t2 = S[i, T1], S[i, T2]                   # E_{i+1}^T f_{i+1}, ... n_{i+1}
+            if i == N - 1:
+                _add(S[N, FJ], S[N, FJ], t1, K, L, 0.0)
+                _add(S[N, NJ], S[N, NJ], t2, K, L, 0.0)
+            else:
+                c, s = CS[i + 1, 0], CS[i + 1, 1]
+                _to_parent(R_tree[i + 1], c, s, S[i + 1, FJ], t1, K, L)
+                _to_parent(R_tree[i + 1], c, s, S[i + 1, NJ], t2, K, L)
+                if jtype[i + 1] == PRISMATIC:
+                    _cross(S[i + 1, R], t1, t2, K, L)
+                else:
+                    _cross_c(t1, p_tree[i + 1], t2, K, L, -1.0)
+            _add(t1, S[i, FC], S[i, FJ], K, L, 1.0)                          # (33)-(35)
+            _add(t2, S[i, NC], S[i, NJ], K, L, 1.0)                          # (36)-(38)
+            _cross_c(S[i, FC], com[i], S[i, NJ], K, L, -1.0)                 # + p_ci x F_i
+            side = S[i, FJ] if jtype[i] == PRISMATIC else S[i, NJ]
+            for k in range(K):
+                for l in range(L):
+                    out[lo + l, i, k] = side[k, 2, l]                         # (39)-(41)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def tau_e_kernel(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, P, out):
     """Derivatives 0..P of tau_e for every sample.  Q: (T, N, P+3) with q^(0..P+2);
     out: (T, N, P+1).  wrench_tip: (f, n) the tip exerts on the environment, in joint
-    frame N about its origin."""
-    T = Q.shape[0]
-    for lo in range(0, T, LANES):
-        _block(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, lo,
-               min(LANES, T - lo), P + 1, out)
-
-
-@njit(cache=True, parallel=True)
-def tau_e_kernel_parallel(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, P, out):
-    """The same, blocks of samples spread over the cores."""
-    T = Q.shape[0]
-    for b in prange((T + LANES - 1) // LANES):
-        lo = b * LANES
-        _block(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, lo,
-               min(LANES, T - lo), P + 1, out)
+    frame N about its origin.  Releases the GIL: threads run it on parts of a batch."""
+    if P == 2:     # the order as a constant: each is compiled on its own, loops unrolled
+        _blocks(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, 3, LANES, out)
+    elif P == 1:
+        _blocks(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, 2, LANES, out)
+    else:
+        _blocks(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, 1, LANES, out)
 
 
 @njit(cache=True)
 def tau_e_samples(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, P, out):
-    """The same, one sample at a time (a controller's call).  For the full order P = 2,
-    the lane count 1 and the order are given as constants, so numba compiles the recursion
-    specialised for them (unrolled), which for one sample is about twice as fast as the
-    general block; the cheaper orders 0 and 1 use the general block (one specialisation
-    less to compile)."""
-    for t in range(Q.shape[0]):
-        if P == 2:
-            _block(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, t, 1, 3, out)
-        else:   # lanes min(1, ...) == 1 as a run-time value: the general block's compilation
-            _block(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, t,
-                   min(1, Q.shape[0] - t), P + 1, out)
+    """The same, one sample at a time (a controller's call): blocks of one lane, so the
+    work array is small and no lane is idle."""
+    if P == 2:
+        _blocks(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, 3, 1, out)
+    elif P == 1:
+        _blocks(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, 2, 1, out)
+    else:
+        _blocks(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, 1, 1, out)
 
 
 # ---- the motor side (7)-(10), (42)-(43), outside the link recursion -------------------
@@ -368,10 +372,11 @@ def motor_layer_kernel(B, F, K, ks, q, dq, ddq, tau_e, dtau_e, ddtau_e, out):
             out[4, t, i] = phi
 
 
-@njit(cache=True)
-def ejnea_tau(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, B, F, K, ks,
-               q, dq, ddq, d3q, d4q, tau):
-    """(44): tau_d for (T, N) link motion in one compiled call (the single-sample path)."""
+@njit(cache=True, nogil=True)
+def ejnea_kernel(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, B, F, K, ks,
+                 q, dq, ddq, d3q, d4q, tau):
+    """(44): tau_d for the link motion q, q', .., q'''' (T, N each) in one compiled call;
+    a single sample (T = 1) goes through blocks of one lane."""
     T, N = q.shape
     Q = np.empty((T, N, 5))
     for t in range(T):
@@ -379,9 +384,11 @@ def ejnea_tau(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, B,
             Q[t, i, 0], Q[t, i, 1], Q[t, i, 2] = q[t, i], dq[t, i], ddq[t, i]
             Q[t, i, 3], Q[t, i, 4] = d3q[t, i], d4q[t, i]
     e = np.empty((T, N, 3))
-    tau_e_samples(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, 2, e)
+    if T == 1:
+        _blocks(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, 3, 1, e)
+    else:
+        _blocks(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, 3, LANES, e)
     for t in range(T):
         for i in range(N):
             tau[t, i] = _motor(B[i], F[i], K[i], ks[i], q[t, i], dq[t, i], ddq[t, i],
                                e[t, i, 0], e[t, i, 1], e[t, i, 2])[3]             # (42)-(43)
-

@@ -65,6 +65,10 @@ def test_aot_kernels_equal_the_jit_kernels(tmp_path, rng):
         aot.motor_layer_kernel(r.B, r.F, r.K, spring, *x, a)
         kernels.motor_layer_kernel(r.B, r.F, r.K, spring, *x, b)
         worst = max(worst, np.abs(a - b).max() / np.abs(b).max())
+        a, b = np.empty((T, N)), np.empty((T, N))               # tau_d (44) in one call
+        aot.ejnea_kernel(*model, r.B, r.F, r.K, spring, *x[:5], a)
+        kernels.ejnea_kernel(*model, r.B, r.F, r.K, spring, *x[:5], b)
+        worst = max(worst, np.abs(a - b).max() / np.abs(b).max())
     assert worst <= 1e-13
 
 

@@ -145,6 +145,7 @@ def test_long_runs_are_computed_and_written_in_bounded_memory():
     """A 30 s run at 1 kHz streamed to CSV in chunks of 2000 samples: the text is ~60 MB
     and a full result table ~25 MB, but peak traced memory stays at a few chunks' worth
     (the 1-hour run of the README peaks at ~350 MB with the default chunks)."""
+    import itertools
     import tracemalloc
     from ejnea_cli.nominal import feedforward_chunks
     from ejnea_cli.outputs import write_csv
@@ -152,8 +153,8 @@ def test_long_runs_are_computed_and_written_in_bounded_memory():
     robot = ejnea_cli.load_robot(LWR)
     traj = ejnea_cli.load_trajectory({"unit": "deg", "duration": 30.0, "sample_time": 0.001,
                                       "start": [0] * 7, "goal": [90, -60, 45, 80, -30, 60, 90]})
-    ejnea_cli.feedforward(robot, ejnea_cli.load_trajectory(LWR_TRAJ))   # load compiled code first
-    write_csv(_CountingSink(), feedforward_chunks(robot, ejnea_cli.load_trajectory(LWR_TRAJ)), 7)
+    # load (or compile) the code of this very path first: its first chunk, untraced
+    write_csv(_CountingSink(), itertools.islice(feedforward_chunks(robot, traj, chunk=2000), 1), 7)
     sink = _CountingSink()
     tracemalloc.start()
     write_csv(sink, feedforward_chunks(robot, traj, chunk=2000), robot.N)

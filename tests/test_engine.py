@@ -159,3 +159,23 @@ def test_single_sample_shapes(rng):
     np.testing.assert_array_equal(one, batch[2])
     assert tau_e_derivatives(robot, qs).shape == (3, 4, 3)
     assert ejnea2(robot, *(x[0] for x in qs[:3])).shape == (3,)
+
+
+def test_batches_split_over_threads_equal_the_serial_kernel(rng, monkeypatch):
+    """A batch cut into parts at whole blocks, one thread each (here 3 parts, the last one
+    with a partly filled block), gives the serial kernel's result, for tau_e and tau_d."""
+    import ejnea_cli.engine as engine
+    monkeypatch.setattr(engine, "CORES", 3)
+    robot = random_robot(rng, 5, (2,))
+    qs = random_motion(rng, 5, 197)
+    wrench = rng.normal(size=6)
+    serial = tau_e_derivatives(robot, qs, wrench, threads=False)
+    threaded = tau_e_derivatives(robot, qs, wrench, threads=True)
+    np.testing.assert_allclose(threaded, serial, rtol=0, atol=1e-14 * np.abs(serial).max())
+    tau = ejnea(robot, *qs, tip_wrench=wrench)
+    monkeypatch.setattr(engine, "PARALLEL_FROM", 1)
+    monkeypatch.setattr(engine, "COLD_PARALLEL_FROM", 1)
+    np.testing.assert_allclose(ejnea(robot, *qs, tip_wrench=wrench), tau, rtol=0,
+                               atol=1e-14 * np.abs(tau).max())
+    one = np.array([ejnea(robot, *(x[t] for x in qs), tip_wrench=wrench) for t in (0, 96, 196)])
+    np.testing.assert_allclose(one, tau[[0, 96, 196]], rtol=0, atol=1e-14 * np.abs(tau).max())
