@@ -5,10 +5,11 @@ on-disk cache, which is most of a short `ejnea feedforward`.  So `pip install` a
 compiles the serial kernels in EXPORTS, from the same source in `kernels` and `textfmt`,
 into the extension module `ejnea_cli._aot` with numba's ahead-of-time compiler
 (numba.pycc, run by setup.py).  `kernel()` hands out that module's functions when it is
-there: it loads in about a millisecond and needs no numba.  The parallel kernels, the
-single-sample path, the controller and the plant stay with numba's just-in-time compiler
-(their cost is per call, not start-up), and so does everything when the extension was
-not built (the build is optional, e.g. without a C compiler).
+there: it loads in about a millisecond and needs no numba.  Batches spread over the
+cores (the threads need numba's GIL-free build), the parallel text formatter, the
+controller and the plant stay with numba's just-in-time compiler (their cost is per call,
+not start-up), and so does everything when the extension was not built (the build is
+optional, e.g. without a C compiler).
 
 Every array is typed with layout 'A' (any strides), so the build takes whatever views
 the Python side passes.

@@ -259,18 +259,21 @@ def run_job(job: Job) -> JobResult:
 
 @contextmanager
 def _engine_threads(n):
-    """Run the engine's parallel kernel on at most n threads here (numba's setting is
-    per thread; restored afterwards)."""
+    """Run the engine and the parallel text formatter on at most n threads here (both
+    settings are per thread; restored afterwards)."""
     if n is None:
         yield
         return
     import numba
-    old = numba.get_num_threads()
+
+    from .engine import set_cores
+    old = numba.get_num_threads(), set_cores(n)
     numba.set_num_threads(max(1, min(n, numba.config.NUMBA_NUM_THREADS)))
     try:
         yield
     finally:
-        numba.set_num_threads(old)
+        numba.set_num_threads(old[0])
+        set_cores(old[1])
 
 
 def _on_sigint(signum, frame):
@@ -280,7 +283,7 @@ def _on_sigint(signum, frame):
 
 def _worker_init(threads=1):
     """Pool worker initializer: SIGINT only sets the stop flag (no KeyboardInterrupt, no
-    traceback); the engine's parallel kernel gets `threads` threads (the engine spreads
+    traceback); the engine and the text formatter get `threads` threads (the engine spreads
     a trajectory's samples over the cores itself: workers x threads must not exceed the
     cores, or the threads oversubscribe them and a batch runs several times slower); the
     compiled engine is loaded once."""
@@ -289,7 +292,8 @@ def _worker_init(threads=1):
         signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     import numba
     numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
-    from . import engine  # noqa: F401
+    from .engine import set_cores
+    set_cores(threads)
 
 
 class _SigintDeferred:

@@ -10,6 +10,7 @@ comes back as (N,).
 from __future__ import annotations
 
 import os
+import threading
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -22,10 +23,19 @@ COLD_PARALLEL_FROM = 200_000  # the same while numba is not loaded yet (loading 
 BLOCK = 32                    # parts begin at whole blocks of kernels.LANES samples
 CORES = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 _POOL = []
+_LOCAL = threading.local()    # .cores: this thread's limit, see set_cores
+
+
+def set_cores(n: int) -> int:
+    """Spread this thread's batches over at most n cores from now on (a batch worker runs
+    one core's worth); returns the previous limit."""
+    old = getattr(_LOCAL, "cores", CORES)
+    _LOCAL.cores = max(1, int(n))
+    return old
 
 
 def use_threads(T: int) -> bool:
-    """Whether T samples go to the parallel kernel: from PARALLEL_FROM samples, or, while
+    """Whether T samples are spread over the cores: from PARALLEL_FROM samples, or, while
     the ahead-of-time build has kept numba unloaded, from COLD_PARALLEL_FROM."""
     return T >= (PARALLEL_FROM if numba_loaded() else COLD_PARALLEL_FROM)
 
@@ -46,7 +56,7 @@ def tip_wrench_in_last_joint(robot: Robot, tip_wrench) -> np.ndarray:
 def tau_e_derivatives(robot: Robot, qs, tip_wrench=None, threads=None) -> np.ndarray:
     """tau_e and its first P time derivatives, (P+1, T, N), from qs = (q, q', ..., q^(P+2)),
     each (T, N).  P = len(qs) - 3 is 0 (RNEA), 1 (EJNEA_3^*) or 2 (EJNEA).  `threads`:
-    use the parallel kernel (default: `use_threads(T)`)."""
+    spread the samples over the cores (default: `use_threads(T)`)."""
     Q = np.ascontiguousarray(np.stack([np.asarray(x, float) for x in qs], axis=-1))
     P = Q.shape[-1] - 3
     out = np.empty(Q.shape[:2] + (P + 1,))
@@ -63,9 +73,10 @@ def tau_e_derivatives(robot: Robot, qs, tip_wrench=None, threads=None) -> np.nda
 def _on_all_cores(T: int, run) -> None:
     """run(a, b) on samples a..b-1, for one part of the T samples per core at once (the
     compiled kernels release the GIL); this thread takes the last part."""
-    cuts = [min(T, T * k // CORES // BLOCK * BLOCK) for k in range(CORES)] + [T]
+    n = min(CORES, getattr(_LOCAL, "cores", CORES))
+    cuts = [min(T, T * k // n // BLOCK * BLOCK) for k in range(n)] + [T]
     parts = [(a, b) for a, b in zip(cuts, cuts[1:]) if b > a] or [(0, T)]
-    if not _POOL:
+    if len(parts) > 1 and not _POOL:
         _POOL.append(ThreadPoolExecutor(max(1, CORES - 1), thread_name_prefix="ejnea"))
     jobs = [_POOL[0].submit(run, a, b) for a, b in parts[:-1]]
     run(*parts[-1])

@@ -4,7 +4,8 @@ samples, and the motor side.
 These are the functions numba compiles; `engine` is their Python API.  The same source
 is compiled in two ways (see `aot`): ahead of time when the package is installed (the
 extension module `ejnea_cli._aot`, which loads without numba), and by numba just in time
-(cached on disk) for the parallel kernel and wherever that build is absent.
+(cached on disk) for batches spread over threads (that build releases the GIL) and
+wherever the extension is absent.
 
 How the recursions are obtained
 -------------------------------
