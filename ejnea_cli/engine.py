@@ -60,26 +60,33 @@ def tau_e_derivatives(robot: Robot, qs, tip_wrench=None, threads=None) -> np.nda
     Q = np.ascontiguousarray(np.stack([np.asarray(x, float) for x in qs], axis=-1))
     P = Q.shape[-1] - 3
     out = np.empty(Q.shape[:2] + (P + 1,))
-    model = (robot.joint_type, robot.R_tree, robot.p_tree, robot.mass, robot.com,
-             robot.inertia, robot.gravity, tip_wrench_in_last_joint(robot, tip_wrench))
+    model = _link_model(robot, tip_wrench)
     if use_threads(Q.shape[0]) if threads is None else threads:
-        run = jit("kernels").tau_e_kernel
-        _on_all_cores(Q.shape[0], lambda a, b: run(*model, Q[a:b], P, out[a:b]))
+        _on_all_cores("tau_e_kernel", Q.shape[0],
+                      lambda run, a, b: run(*model, Q[a:b], P, out[a:b]))
     else:
         kernel("kernels", "tau_e_kernel")(*model, Q, P, out)
     return np.moveaxis(out, -1, 0)
 
 
-def _on_all_cores(T: int, run) -> None:
-    """run(a, b) on samples a..b-1, for one part of the T samples per core at once (the
-    compiled kernels release the GIL); this thread takes the last part."""
+def _link_model(robot: Robot, tip_wrench):
+    """The link side's constant arrays and the tip wrench, as the kernels take them."""
+    return (robot.joint_type, robot.R_tree, robot.p_tree, robot.mass, robot.com,
+            robot.inertia, robot.gravity, tip_wrench_in_last_joint(robot, tip_wrench))
+
+
+def _on_all_cores(name: str, T: int, call) -> None:
+    """call(run, a, b) computes samples a..b-1 with `run`, numba's build of the kernel
+    `name` (it releases the GIL): one part of the T samples per core at once, cut at whole
+    blocks; this thread takes the last part."""
+    run = getattr(jit("kernels"), name)
     n = min(CORES, getattr(_LOCAL, "cores", CORES))
     cuts = [min(T, T * k // n // BLOCK * BLOCK) for k in range(n)] + [T]
     parts = [(a, b) for a, b in zip(cuts, cuts[1:]) if b > a] or [(0, T)]
     if len(parts) > 1 and not _POOL:
         _POOL.append(ThreadPoolExecutor(max(1, CORES - 1), thread_name_prefix="ejnea"))
-    jobs = [_POOL[0].submit(run, a, b) for a, b in parts[:-1]]
-    run(*parts[-1])
+    jobs = [_POOL[0].submit(call, run, a, b) for a, b in parts[:-1]]
+    call(run, *parts[-1])
     for job in jobs:
         job.result()
 
@@ -147,13 +154,10 @@ def ejnea(robot: Robot, q, dq, ddq, d3q, d4q, tip_wrench=None) -> np.ndarray:
     qs, single = _batched((q, dq, ddq, d3q, d4q))
     qs = [np.ascontiguousarray(x) for x in qs]
     tau = np.empty(qs[0].shape)
-    args = (robot.joint_type, robot.R_tree, robot.p_tree, robot.mass, robot.com, robot.inertia,
-            robot.gravity, tip_wrench_in_last_joint(robot, tip_wrench), robot.B, robot.F,
-            robot.K, robot.spring)
-    T = tau.shape[0]
-    if use_threads(T):
-        run = jit("kernels").ejnea_kernel
-        _on_all_cores(T, lambda a, b: run(*args, *(x[a:b] for x in qs), tau[a:b]))
+    args = _link_model(robot, tip_wrench) + (robot.B, robot.F, robot.K, robot.spring)
+    if use_threads(tau.shape[0]):
+        _on_all_cores("ejnea_kernel", tau.shape[0],
+                      lambda run, a, b: run(*args, *(x[a:b] for x in qs), tau[a:b]))
     else:
         kernel("kernels", "ejnea_kernel")(*args, *qs, tau)
     return tau[0] if single else tau

@@ -179,14 +179,15 @@ def _blocks(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, K
     S = np.empty((N + 1, SLOTS, K, 3, lanes))
     QD = np.empty((N, 2, K + 2, lanes))
     CS = np.empty((N, 2, K, lanes))
-    zero = np.zeros(3)
+    zero, minus_g = np.zeros(3), -gravity
+    f_tip, n_tip = wrench_tip[:3], wrench_tip[3:]
     for lo in range(0, T, lanes):
         L = min(lanes, T - lo)
         _set(S[0, W], zero, K, L)
         _set(S[0, AL], zero, K, L)
-        _set(S[0, A], -gravity, K, L)                                        # a_0 = -g
-        _set(S[N, FJ], wrench_tip[:3], K, L)
-        _set(S[N, NJ], wrench_tip[3:], K, L)
+        _set(S[0, A], minus_g, K, L)                                         # a_0 = -g
+        _set(S[N, FJ], f_tip, K, L)
+        _set(S[N, NJ], n_tip, K, L)
         for i in range(N):
             QD[i] = 0.0
             CS[i] = 0.0
@@ -273,29 +274,31 @@ def _blocks(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, K
                     out[lo + l, i, k] = side[k, 2, l]                         # (39)-(41)
 
 
+@njit(cache=True)
+def _by_order(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, P, lanes, out):
+    """`_blocks` with the order P as a constant: each order is compiled on its own, its
+    Leibniz sums unrolled.  `lanes` is a constant of the caller's."""
+    if P == 2:
+        _blocks(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, 3, lanes, out)
+    elif P == 1:
+        _blocks(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, 2, lanes, out)
+    else:
+        _blocks(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, 1, lanes, out)
+
+
 @njit(cache=True, nogil=True)
 def tau_e_kernel(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, P, out):
     """Derivatives 0..P of tau_e for every sample.  Q: (T, N, P+3) with q^(0..P+2);
     out: (T, N, P+1).  wrench_tip: (f, n) the tip exerts on the environment, in joint
     frame N about its origin.  Releases the GIL: threads run it on parts of a batch."""
-    if P == 2:     # the order as a constant: each is compiled on its own, loops unrolled
-        _blocks(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, 3, LANES, out)
-    elif P == 1:
-        _blocks(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, 2, LANES, out)
-    else:
-        _blocks(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, 1, LANES, out)
+    _by_order(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, P, LANES, out)
 
 
 @njit(cache=True)
 def tau_e_samples(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, P, out):
     """The same, one sample at a time (a controller's call): blocks of one lane, so the
     work array is small and no lane is idle."""
-    if P == 2:
-        _blocks(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, 3, 1, out)
-    elif P == 1:
-        _blocks(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, 2, 1, out)
-    else:
-        _blocks(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, 1, 1, out)
+    _by_order(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, P, 1, out)
 
 
 # ---- the motor side (7)-(10), (42)-(43), outside the link recursion -------------------
