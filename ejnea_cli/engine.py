@@ -20,7 +20,7 @@ from .model import Robot
 
 PARALLEL_FROM = 2048          # samples from which parts of a batch run on all cores
 COLD_PARALLEL_FROM = 200_000  # the same while numba is not loaded yet (loading it costs ~0.5 s)
-BLOCK = 32                    # parts begin at whole blocks of kernels.LANES samples
+BLOCK = 16                    # parts begin at whole blocks of kernels.LANES samples
 CORES = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 _POOL = []
 _LOCAL = threading.local()    # .cores: this thread's limit, see set_cores

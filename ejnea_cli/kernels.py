@@ -53,7 +53,7 @@ _BINOM = np.array([[1.0, 0.0, 0.0, 0.0],
                    [1.0, 1.0, 0.0, 0.0],
                    [1.0, 2.0, 1.0, 0.0],
                    [1.0, 3.0, 3.0, 1.0]])
-LANES = 32   # samples processed side by side: every helper loops over them (SIMD)
+LANES = 16   # samples processed side by side: every helper loops over them (SIMD)
 
 # The work array of a block, S[j, slot] = one derivative sequence (K, 3, lanes) of body j
 # (j = 0 the base, j = N the tip): w, al, a (17)-(21); f, n (33)-(36), F, N (27), (30),
