@@ -34,6 +34,7 @@ sys.path.insert(0, str(ROOT))
 
 import ejnea_cli  # noqa: E402
 from ejnea_cli.batch import load_manifest, run_batch  # noqa: E402
+from ejnea_cli.engine import set_cores  # noqa: E402
 from ejnea_cli.nominal import Summary, feedforward_chunks  # noqa: E402
 from ejnea_cli.outputs import write_csv, write_result  # noqa: E402
 
@@ -64,8 +65,6 @@ def median_time(fn, repeat):
 
 def single_job_costs(base: Path, repeat: int = 50) -> dict:
     """Median seconds of each part of one job, in this process, one engine thread."""
-    import numba
-
     robot = ejnea_cli.load_robot(base / "kuka_lwr.yaml")
     tpath = base / "t" / "lwr_00000.yaml"
     traj = ejnea_cli.load_trajectory(tpath)
@@ -74,10 +73,11 @@ def single_job_costs(base: Path, repeat: int = 50) -> dict:
     costs = {}
     costs["parse robot"] = median_time(lambda: ejnea_cli.load_robot(base / "kuka_lwr.yaml"), repeat)
     costs["parse trajectory"] = median_time(lambda: ejnea_cli.load_trajectory(tpath), repeat)
-    threads = numba.get_num_threads()
+    threads = set_cores(1)
+    set_cores(threads)
     costs[f"engine ({threads} threads)"] = median_time(lambda: ejnea_cli.feedforward(robot, traj),
                                                      repeat)
-    numba.set_num_threads(1)                                # as in a batch worker
+    set_cores(1)                                            # as in a batch worker
     costs["engine (1 thread)"] = median_time(lambda: ejnea_cli.feedforward(robot, traj), repeat)
     costs["CSV text (in memory)"] = median_time(lambda: write_csv(io.BytesIO(), [res], robot.N),
                                                 max(5, repeat // 5))
@@ -87,7 +87,7 @@ def single_job_costs(base: Path, repeat: int = 50) -> dict:
         s = Summary(robot)
         write_result(out, "csv", s.watch(feedforward_chunks(robot, traj)), robot, traj)
     costs["engine + CSV file (atomic)"] = median_time(whole_job, max(5, repeat // 5))
-    numba.set_num_threads(threads)
+    set_cores(threads)
     return costs
 
 

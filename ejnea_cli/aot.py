@@ -6,7 +6,7 @@ compiles the serial kernels in EXPORTS, from the same source in `kernels` and `t
 into the extension module `ejnea_cli._aot` with numba's ahead-of-time compiler
 (numba.pycc, run by setup.py).  `kernel()` hands out that module's functions when it is
 there: it loads in about a millisecond and needs no numba.  Batches spread over the
-cores (the threads need numba's GIL-free build), the parallel text formatter, the
+cores (the threads need numba's GIL-free build), text formatted on all cores, the
 controller and the plant stay with numba's just-in-time compiler (their cost is per call,
 not start-up), and so does everything when the extension was not built (the build is
 optional, e.g. without a C compiler).
@@ -35,8 +35,7 @@ EXPORTS = {
     "tau_e_kernel": ("kernels", f"void({_MODEL}, {_A3}, int64, {_A3})"),
     "ejnea_kernel": ("kernels", f"void({_MODEL}, {_MOTOR}, {', '.join([_A2] * 6)})"),
     "motor_layer_kernel": ("kernels", f"void({_MOTOR}, {', '.join([_A2] * 6)}, {_A3})"),
-    "format_kernel": ("textfmt", "void(uint64[:, :], uint8[:], int64[:], int64, int64, "
-                                 "uint8[:], uint8[:], int64[:])"),
+    "format_kernel": ("textfmt", "void(uint64[:, :], uint8[:], int64[:], uint8[:], int64[:])"),
     "scatter_records": ("textfmt", "void(uint8[:], int64[:], uint8[:, :], uint8[:], int64[:], "
                                    "int64[:])"),
 }

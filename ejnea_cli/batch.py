@@ -193,13 +193,13 @@ def feedforward_to_file(robot, traj, output, fmt, attachments=(), plot_dir=None)
     """What `ejnea feedforward ROBOT TRAJ -o OUTPUT [--plot PLOT_DIR]` does: compute the
     feedforward of `robot` along `traj`, write it atomically to `output` (the same bytes)
     and, if asked, draw the figures into `plot_dir`; returns the run's Summary."""
-    from .nominal import Summary, feedforward_chunks
+    from .nominal import Summary, computed_ahead, feedforward_chunks
     from .outputs import write_result
     from .specs import check_pair
 
     check_pair(robot, traj)
     summary = Summary(robot)
-    chunks = summary.watch(feedforward_chunks(robot, traj))
+    chunks = summary.watch(computed_ahead(feedforward_chunks(robot, traj)))
     if plot_dir is not None:
         from . import plot as plotting
         plotting.target(plot_dir)               # a bad plot target fails before computing
@@ -259,21 +259,17 @@ def run_job(job: Job) -> JobResult:
 
 @contextmanager
 def _engine_threads(n):
-    """Run the engine and the parallel text formatter on at most n threads here (both
-    settings are per thread; restored afterwards)."""
+    """Run the engine and the text formatter on at most n cores here (a per-thread
+    setting; restored afterwards)."""
     if n is None:
         yield
         return
-    import numba
-
     from .engine import set_cores
-    old = numba.get_num_threads(), set_cores(n)
-    numba.set_num_threads(max(1, min(n, numba.config.NUMBA_NUM_THREADS)))
+    old = set_cores(n)
     try:
         yield
     finally:
-        numba.set_num_threads(old[0])
-        set_cores(old[1])
+        set_cores(old)
 
 
 def _on_sigint(signum, frame):
@@ -283,15 +279,13 @@ def _on_sigint(signum, frame):
 
 def _worker_init(threads=1):
     """Pool worker initializer: SIGINT only sets the stop flag (no KeyboardInterrupt, no
-    traceback); the engine and the text formatter get `threads` threads (the engine spreads
-    a trajectory's samples over the cores itself: workers x threads must not exceed the
+    traceback); the engine and the text formatter get `threads` cores (they spread a
+    trajectory's samples over the cores themselves: workers x threads must not exceed the
     cores, or the threads oversubscribe them and a batch runs several times slower); the
     compiled engine is loaded once."""
     signal.signal(signal.SIGINT, _on_sigint)
     if hasattr(signal, "pthread_sigmask"):
         signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
-    import numba
-    numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
     from .engine import set_cores
     set_cores(threads)
 

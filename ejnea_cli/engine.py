@@ -12,6 +12,7 @@ from __future__ import annotations
 import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
+from functools import partial
 
 import numpy as np
 
@@ -29,9 +30,14 @@ _LOCAL = threading.local()    # .cores: this thread's limit, see set_cores
 def set_cores(n: int) -> int:
     """Spread this thread's batches over at most n cores from now on (a batch worker runs
     one core's worth); returns the previous limit."""
-    old = getattr(_LOCAL, "cores", CORES)
+    old = cores()
     _LOCAL.cores = max(1, int(n))
     return old
+
+
+def cores() -> int:
+    """This thread's limit (see set_cores)."""
+    return getattr(_LOCAL, "cores", CORES)
 
 
 def use_threads(T: int) -> bool:
@@ -78,17 +84,25 @@ def _link_model(robot: Robot, tip_wrench):
 def _on_all_cores(name: str, T: int, call) -> None:
     """call(run, a, b) computes samples a..b-1 with `run`, numba's build of the kernel
     `name` (it releases the GIL): one part of the T samples per core at once, cut at whole
-    blocks; this thread takes the last part."""
+    blocks."""
     run = getattr(jit("kernels"), name)
-    n = min(CORES, getattr(_LOCAL, "cores", CORES))
+    n = min(CORES, cores())
     cuts = [min(T, T * k // n // BLOCK * BLOCK) for k in range(n)] + [T]
-    parts = [(a, b) for a, b in zip(cuts, cuts[1:]) if b > a] or [(0, T)]
-    if len(parts) > 1 and not _POOL:
+    on_all_cores([partial(call, run, a, b) for a, b in zip(cuts, cuts[1:]) if b > a]
+                 or [partial(call, run, 0, T)])
+
+
+def on_all_cores(calls) -> list:
+    """The results of the calls (functions of no arguments that release the GIL while
+    they work), run on this thread's cores at once (see set_cores): on a shared pool of
+    threads, this thread taking the last one."""
+    if len(calls) < 2 or cores() < 2:
+        return [call() for call in calls]
+    if not _POOL:
         _POOL.append(ThreadPoolExecutor(max(1, CORES - 1), thread_name_prefix="ejnea"))
-    jobs = [_POOL[0].submit(call, run, a, b) for a, b in parts[:-1]]
-    call(run, *parts[-1])
-    for job in jobs:
-        job.result()
+    jobs = [_POOL[0].submit(call) for call in calls[:-1]]
+    last = calls[-1]()
+    return [job.result() for job in jobs] + [last]
 
 
 def _batched(qs):

@@ -5,15 +5,18 @@
 metadata indexes, statistics, repeated schemas and channels, summary offsets, summary CRC)
 for the same sequence of calls, but `add_messages` takes n messages as arrays: the n
 Message records are built with one numpy header array and one compiled copy loop, the chunk
-boundaries come from the cumulative record sizes, and the chunks of a call are compressed
-on all cores (each by the reference's own compression function, so the bytes are the same).
+boundaries come from the cumulative record sizes, and the chunks are compressed on all
+cores (each by the reference's own compression function, so the bytes are the same) in
+the background: a call returns while its chunks are still being compressed, and they are
+written, in order, by later calls once done.
 
-Between calls only the chunk being filled is held, as the reference does.
+Between calls the chunk being filled is held, as the reference does, and the full chunks
+not written yet (at most _PENDING_BYTES of them).
 """
 import os
 import struct
 import zlib
-from collections import Counter
+from collections import Counter, deque
 from concurrent.futures import ThreadPoolExecutor
 from functools import partial
 from io import BufferedWriter, RawIOBase
@@ -45,6 +48,9 @@ _COMPRESSORS = {"zstd": zstandard.compress, "lz4": lz4.frame.compress, "": lambd
 # The chunks of one add_messages call are built and compressed in batches of about this
 # many uncompressed bytes, which bounds the memory used beyond the caller's arrays.
 _BATCH_BYTES = 32 * 1024 * 1024
+# Full chunks waiting for their compression, at most (uncompressed bytes): a call that
+# would leave more waits for the oldest.
+_PENDING_BYTES = 2 * _BATCH_BYTES
 
 
 class _Messages(NamedTuple):
@@ -104,15 +110,18 @@ class BulkWriter:
 
     `stream` is a binary file object (or a path, opened here and closed by `finish`);
     `compression` is "zstd", "lz4" or "" (none); `zstd_level` None is the reference's
-    `zstandard.compress` (level 3), else that zstd level (the bytes then differ from the
-    reference's, the records do not)."""
+    `zstandard.compress` (level 3), else that zstd level, refined by `zstd_params`
+    (zstandard.ZstdCompressionParameters fields, e.g. hash_log) if given; the bytes then
+    differ from the reference's, the records do not."""
 
-    def __init__(self, stream, chunk_size=1024 * 1024, compression="zstd", zstd_level=None):
+    def __init__(self, stream, chunk_size=1024 * 1024, compression="zstd", zstd_level=None,
+                 zstd_params=None):
         if compression not in _COMPRESSORS:
             raise ValueError(f"unknown compression {compression!r} (valid: 'zstd', 'lz4', '')")
         self._compress = _COMPRESSORS[compression]
         if compression == "zstd" and zstd_level is not None:
-            self._compress = partial(_zstd_at, zstd_level)
+            self._compress = partial(_zstd_at, zstandard.ZstdCompressionParameters.from_level(
+                zstd_level, **(zstd_params or {})))
         self._should_close = isinstance(stream, (str, os.PathLike))
         if self._should_close:
             stream = open(stream, "wb")
@@ -123,6 +132,7 @@ class BulkWriter:
         self._compression = compression
         self._pool = ThreadPoolExecutor(os.cpu_count() or 1)
         self._open = _OpenChunk()
+        self._pending, self._pending_bytes = deque(), 0   # (chunk, compression job)
         self._schemas, self._channels = {}, {}
         self._chunk_indexes, self._attachment_indexes, self._metadata_indexes = [], [], []
         self._stats = Statistics(
@@ -179,6 +189,7 @@ class BulkWriter:
 
     def add_metadata(self, name, data):
         """Write a Metadata record (outside the current chunk, as the reference does)."""
+        self._write_ready(everything=True)
         offset = self._stream.tell()
         record = _record(Metadata(name=name, metadata=data))
         self._stream.write(record)
@@ -187,6 +198,7 @@ class BulkWriter:
 
     def add_attachment(self, create_time, log_time, name, media_type, data):
         """Write an Attachment record (outside the current chunk, as the reference does)."""
+        self._write_ready(everything=True)
         offset = self._stream.tell()
         record = _record(Attachment(create_time=create_time, log_time=log_time, name=name,
                                     media_type=media_type, data=data))
@@ -201,6 +213,7 @@ class BulkWriter:
         the Footer and the closing magic. The stream is left open unless it was a path."""
         if self._open.has_messages:
             self._write_chunks([self._open.take()])
+        self._write_ready(everything=True)
         self._pool.shutdown()
         self._stream.write(_record(DataEnd(data_section_crc=0)))
         summary_start = self._stream.tell()
@@ -255,11 +268,20 @@ class BulkWriter:
         return chunks
 
     def _write_chunks(self, chunks):
-        """Compress the chunks on all cores and write each in order."""
-        packed = self._pool.map(partial(_pack, self._compress),
-                                [c.data for c in chunks])
-        for chunk, (compressed, crc) in zip(chunks, packed):
-            self._write_chunk(chunk, compressed, crc)
+        """Queue the chunks for compression on all cores; write those that are done."""
+        for chunk in chunks:
+            self._pending.append((chunk, self._pool.submit(_pack, self._compress, chunk.data)))
+            self._pending_bytes += len(chunk.data)
+        self._write_ready()
+
+    def _write_ready(self, everything=False):
+        """Write the compressed chunks, in order, as far as they are done; wait for the
+        oldest while more than _PENDING_BYTES wait (or until all are written)."""
+        while self._pending and (everything or self._pending_bytes > _PENDING_BYTES
+                                 or self._pending[0][1].done()):
+            chunk, job = self._pending.popleft()
+            self._pending_bytes -= len(chunk.data)
+            self._write_chunk(chunk, *job.result())
 
     def _write_chunk(self, chunk, compressed, crc):
         """Write a Chunk record and its MessageIndex records; keep its ChunkIndex."""
@@ -368,9 +390,10 @@ def _message_records(msgs, a, b):
     return records, starts
 
 
-def _zstd_at(level, data):
-    """zstd at a given level (a compressor per call: they are not shared across threads)."""
-    return zstandard.ZstdCompressor(level=level).compress(data)
+def _zstd_at(params, data):
+    """zstd with the given parameters (a compressor per call: they are not shared across
+    threads)."""
+    return zstandard.ZstdCompressor(compression_params=params).compress(data)
 
 
 def _pack(compress, data):

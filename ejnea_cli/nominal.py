@@ -100,6 +100,53 @@ def feedforward_chunks(robot: Robot, trajectory: Trajectory, chunk: int = CHUNK)
         yield part
 
 
+def computed_ahead(chunks):
+    """The items of `chunks`, each computed in a background thread while the caller
+    uses the one before (the engine and numpy release the GIL: writing a chunk overlaps
+    computing the next).  At most two items wait; the thread keeps the caller's engine
+    core limit, and an error it meets is raised here, in order."""
+    import queue
+    import threading
+
+    from .engine import cores, set_cores
+
+    ready, stop, limit, end = queue.Queue(maxsize=1), threading.Event(), cores(), object()
+
+    def hand_over(item):
+        while not stop.is_set():
+            try:
+                ready.put(item, timeout=0.05)
+                return True
+            except queue.Full:
+                pass
+        return False
+
+    def produce():
+        set_cores(limit)
+        try:
+            for part in chunks:
+                if not hand_over((part, None)):
+                    return
+        except BaseException as e:     # raised in the caller's thread instead
+            hand_over((None, e))
+            return
+        hand_over((end, None))
+
+    worker = threading.Thread(target=produce, name="ejnea-ahead", daemon=True)
+    worker.start()
+    try:
+        while True:
+            part, error = ready.get()
+            if error is not None:
+                raise error
+            if part is end:
+                return
+            yield part
+    finally:
+        stop.set()
+        worker.join()
+
+
 def feedforward(robot: Robot, trajectory: Trajectory) -> FeedforwardResult:
     """Every feedforward quantity along the trajectory's samples, (T, N) each."""
     return FeedforwardResult.concatenate(feedforward_chunks(robot, trajectory))

@@ -11,12 +11,14 @@ import os
 import tempfile
 from contextlib import contextmanager
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 
 from . import __version__
 from .aot import jit, kernel, numba_loaded
+from .engine import cores, on_all_cores
 from .errors import OutputError
 from .nominal import QUANTITIES
 
@@ -85,6 +87,81 @@ def atomic_file(path):
         raise
 
 
+class _WriteBehind:
+    """A binary file written by a thread of its own: `write` queues the data and returns
+    (while at most _BEHIND_ITEMS pieces wait), so the caller formats and compresses the
+    next data while the system copies this one.  Small writes are gathered into pieces of
+    _GATHER_BYTES.  The data passed must not change afterwards.  An error of the thread
+    is raised by the next `write` or by `finish`."""
+
+    def __init__(self, f):
+        import queue
+        import threading
+
+        self._f, self._pos, self._small = f, f.tell(), bytearray()
+        self._queue, self._error = queue.Queue(maxsize=_BEHIND_ITEMS), None
+        self._thread = threading.Thread(target=self._run, name="ejnea-write", daemon=True)
+        self._thread.start()
+
+    def _run(self):
+        while (data := self._queue.get()) is not None:
+            if self._error is None:
+                try:
+                    self._f.write(data)
+                except BaseException as e:    # raised in the writing thread instead
+                    self._error = e
+
+    def _check(self):
+        if self._error is not None:
+            raise self._error
+
+    def write(self, data) -> int:
+        self._check()
+        n = memoryview(data).nbytes
+        self._pos += n
+        if n < _GATHER_BYTES:
+            self._small += data
+            if len(self._small) < _GATHER_BYTES:
+                return n
+            data, self._small = self._small, bytearray()
+        elif self._small:
+            self._queue.put(self._small)
+            self._small = bytearray()
+        self._queue.put(data)
+        return n
+
+    def tell(self) -> int:
+        return self._pos
+
+    def finish(self, ok=True):
+        """Write what waits (ok) or drop it, and end the thread; raise its error (ok)."""
+        if ok and self._small:
+            self._queue.put(self._small)
+        elif not ok:
+            self._error = self._error or OSError("abandoned")
+        self._queue.put(None)
+        self._thread.join()
+        if ok:
+            self._check()
+
+
+_BEHIND_ITEMS = 8         # pieces of data waiting for the writing thread, at most
+_GATHER_BYTES = 1 << 20
+
+
+@contextmanager
+def written_behind(f):
+    """`f` (a binary file) as a _WriteBehind for the block; everything is written when
+    the block completes, nothing more after an error."""
+    behind = _WriteBehind(f)
+    try:
+        yield behind
+    except BaseException:
+        behind.finish(ok=False)
+        raise
+    behind.finish()
+
+
 def _read_umask():
     mask = os.umask(0)
     os.umask(mask)
@@ -106,10 +183,10 @@ def units(robot, layout=FEEDFORWARD):
 
 # ---- numbers as text: repr's digits, formatted in compiled code (`textfmt`) -----------
 
-_ROWS = 2000    # rows formatted at a time (bounds the text held in memory)
+_ROWS = 2000    # rows formatted at a time by a writer (bounds the text held in memory)
 MAX_VALUE_CHARS = 24      # "-1.2345678901234567e-308"
-_BLOCK_BYTES = 1 << 21    # scratch for one block of rows formatted in parallel
-_CALL_BYTES = 1 << 30     # output allocated per compiled call; longer tables are split
+_BLOCK_BYTES = 1 << 23    # most text cells (MAX_VALUE_CHARS a value) per compiled call
+_CALL_BYTES = 1 << 30     # most text cells formatted at once by format_rows (all cores)
 
 
 def _piece_arrays(pieces, C):
@@ -122,20 +199,38 @@ def _piece_arrays(pieces, C):
     return np.frombuffer(b"".join(pieces), np.uint8).copy(), starts
 
 
-def _format_call(bits, piece_bytes, starts, slot):
-    """One compiled call: (buf, ends) for the rows of `bits`.  The buffers come from
-    numpy, which backs large ones with huge pages (far fewer page faults); buf has the
+def _format_call(run, bits, piece_bytes, starts, slot):
+    """One compiled call: (buf, ends) for the rows of `bits`.  The buffer comes from
+    numpy, which backs large ones with huge pages (far fewer page faults); it has the
     largest possible size and only its front, returned, is touched."""
     T = bits.shape[0]
-    block = max(1, _BLOCK_BYTES // max(slot, 1))
-    scratch = np.empty(min(T, block) * slot, np.uint8)
     buf = np.empty(T * slot, np.uint8)
     ends = np.empty(T, np.int64)
-    # on all cores when numba is loaded anyway; else the ahead-of-time build, serially
-    run = (jit("textfmt").format_kernel if T >= _ROWS and numba_loaded()
-           else kernel("textfmt", "format_kernel"))
-    run(bits, piece_bytes, starts, slot, block, scratch, buf, ends)
+    run(bits, piece_bytes, starts, buf, ends)
     return buf[:ends[-1] if T else 0], ends
+
+
+def _text_parts(table, pieces, rows_at_once):
+    """The rows of a (T, C) float table as text, (buf, ends) for consecutive parts of
+    them (see `format_rows`): rows_at_once rows (or fewer, as _CALL_BYTES allows) are
+    cut into one part per core, of at most _BLOCK_BYTES of cells each, and formatted at
+    once; without numba loaded, by the ahead-of-time build on this thread."""
+    table = np.asarray(table, dtype=np.float64)
+    if table.ndim != 2:
+        raise ValueError(f"table must be 2-D (T, C), got shape {table.shape}")
+    T, C = table.shape
+    piece_bytes, starts = _piece_arrays(pieces, C)
+    bits = np.ascontiguousarray(table).view(np.uint64)
+    slot = MAX_VALUE_CHARS * C + int(starts[-1])
+    rows_at_once = max(1, min(rows_at_once, _CALL_BYTES // max(slot, 1)))
+    n = cores() if numba_loaded() else 1
+    run = jit("textfmt").format_kernel if n > 1 else kernel("textfmt", "format_kernel")
+    for lo in range(0, T, rows_at_once):
+        rows = min(rows_at_once, T - lo)
+        parts = max(min(n, rows), -(-rows * slot // _BLOCK_BYTES))
+        cuts = [lo + rows * k // parts for k in range(parts + 1)]
+        yield from on_all_cores([partial(_format_call, run, bits[a:b], piece_bytes, starts, slot)
+                                 for a, b in zip(cuts, cuts[1:])])
 
 
 def format_rows(table, pieces) -> tuple[np.ndarray, np.ndarray]:
@@ -145,24 +240,15 @@ def format_rows(table, pieces) -> tuple[np.ndarray, np.ndarray]:
     fmt giving repr's text (see `textfmt`).  `pieces` is a sequence of C+1
     bytes (str is encoded as UTF-8).  Returns (buf, ends): buf a 1-D uint8 array with all
     rows back to back, ends (T,) int64 with row r = buf[ends[r-1]:ends[r]] and
-    ends[-1] == len(buf).  buf is the front of an allocation of the largest possible
-    size (24 bytes a value); the rest is never touched, so it costs address space only.
+    ends[-1] == len(buf).
     """
-    table = np.asarray(table, dtype=np.float64)
-    if table.ndim != 2:
-        raise ValueError(f"table must be 2-D (T, C), got shape {table.shape}")
-    T, C = table.shape
-    piece_bytes, starts = _piece_arrays(pieces, C)
-    bits = np.ascontiguousarray(table).view(np.uint64)
-    slot = MAX_VALUE_CHARS * C + int(starts[-1])
-    per_call = max(1, _CALL_BYTES // max(slot, 1))
-    if T <= per_call:
-        return _format_call(bits, piece_bytes, starts, slot)
-    parts = [_format_call(bits[i:i + per_call], piece_bytes, starts, slot)
-             for i in range(0, T, per_call)]
+    parts = list(_text_parts(table, pieces, _CALL_BYTES))
+    if len(parts) == 1:
+        return parts[0]
     offsets = np.cumsum([0] + [len(buf) for buf, _ in parts[:-1]])
-    return (np.concatenate([buf for buf, _ in parts]),
-            np.concatenate([ends + off for (_, ends), off in zip(parts, offsets)]))
+    return (np.concatenate([np.empty(0, np.uint8)] + [buf for buf, _ in parts]),
+            np.concatenate([np.empty(0, np.int64)]
+                           + [ends + off for (_, ends), off in zip(parts, offsets)]))
 
 
 def format_bytes(table, pieces) -> bytes:
@@ -176,9 +262,8 @@ def format_float(x) -> str:
 
 
 def _text_blocks(table, pieces):
-    """The rows of a table as text, (buf, ends) per block of _ROWS rows."""
-    for lo in range(0, len(table), _ROWS):
-        yield format_rows(table[lo:lo + _ROWS], pieces)
+    """The rows of a table as text, (buf, ends) per part, _ROWS rows at a time."""
+    return _text_parts(table, pieces, _ROWS)
 
 
 # ---- CSV -------------------------------------------------------------------------------
@@ -272,8 +357,11 @@ def joint_state_messages(names, t, position, velocity, effort):
 
 
 # zstd level 1, not the library's default 3: on these number texts it is ~2.5 times as
-# fast and compresses better (3.5 : 1 against 3.1 : 1 on the LWR's messages)
+# fast and compresses better (3.1 : 1 against 2.7 : 1 on the LWR's messages); with a
+# 2^17-byte window (a chunk is 2^20) and a 2^12-entry hash table it is another ~15 %
+# faster and compresses a little better still (3.16 : 1).
 ZSTD_LEVEL = 1
+ZSTD_PARAMS = {"window_log": 17, "hash_log": 12}
 
 
 def json_pieces(N: int, names):
@@ -293,7 +381,7 @@ def write_mcap(f, chunks, robot, traj, attachments=(), layout=FEEDFORWARD, extra
     from .mcapw import BulkWriter
 
     N = robot.N
-    w = BulkWriter(f, zstd_level=ZSTD_LEVEL)
+    w = BulkWriter(f, zstd_level=ZSTD_LEVEL, zstd_params=ZSTD_PARAMS)
     w.start(profile="", library=f"ejnea {__version__}")
     schema = w.register_schema(layout.schema_name, "jsonschema",
                                json.dumps(message_schema(robot, layout)).encode())
@@ -333,7 +421,7 @@ def write_mcap(f, chunks, robot, traj, attachments=(), layout=FEEDFORWARD, extra
 
 def write_result(path, fmt, chunks, robot, traj, attachments=(), layout=FEEDFORWARD, extra=None):
     """Write a result (feedforward or tracking) atomically as CSV or MCAP."""
-    with atomic_file(path) as f:
+    with atomic_file(path) as file, written_behind(file) as f:
         if fmt == "csv":
             write_csv(f, chunks, robot.N, layout.names)
         else:

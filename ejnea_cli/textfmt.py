@@ -15,7 +15,7 @@ the structure of A. Bolz's 64-bit implementation.  For the double v = c 2^q:
    closer), and g ~ 10^-k 2^-r, a 128-bit over-approximation (table below, exact
    integers, one entry per k).
 3. Scaling: vbl, vb, vbr = g (cbl, cb, cbr) 2^h / 2^127 rounded to odd (h = 0..3), from
-   the top of the 192-bit products (64 x 64 -> 128 built from 32-bit halves in uint64).
+   the top of the 192-bit products (64 x 64 -> 128 multiplications in LLVM's i128).
 4. Selection: with s = vb // 4 the decimal candidates are 10 floor(s/10) or the next
    one up (one digit shorter: taken if exactly one lies in the interval), else s or s+1
    (taken if exactly one lies inside), else s rounded to nearest, ties to even.  All
@@ -36,7 +36,9 @@ loop: as separate functions they would make reference-count calls on it for ever
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
 
 _U0 = np.uint64(0)
 _U1 = np.uint64(1)
@@ -47,9 +49,7 @@ _U40 = np.uint64(40)
 _U100 = np.uint64(100)
 _U10000 = np.uint64(10000)
 _U1E8 = np.uint64(10 ** 8)
-_U32 = np.uint64(32)
 _U63 = np.uint64(63)
-_M32 = np.uint64(0xFFFFFFFF)
 _EXP_SHIFT = np.uint64(52)
 _EXP_MASK = np.uint64(0x7FF)
 _FRAC_MASK = np.uint64((1 << 52) - 1)
@@ -87,14 +87,25 @@ def _pow10_table():
 _G_HI, _G_LO = _pow10_table()
 
 
+@intrinsic
+def _wide_product(typingctx, a, b):
+    """a*b of two uint64 in 128 bits, as (high, low) uint64 halves: LLVM emits the CPU's
+    64 x 64 -> 128 multiplication."""
+    def codegen(context, builder, signature, args):
+        wide = ir.IntType(128)
+        p = builder.mul(builder.zext(args[0], wide), builder.zext(args[1], wide))
+        hi = builder.trunc(builder.lshr(p, ir.Constant(wide, 64)), ir.IntType(64))
+        return context.make_tuple(builder, signature.return_type,
+                                  (hi, builder.trunc(p, ir.IntType(64))))
+    if a == types.uint64 and b == types.uint64:
+        return types.UniTuple(types.uint64, 2)(types.uint64, types.uint64), codegen
+    return None
+
+
 @njit(cache=True)
 def _mul_128(a, b):
-    """The full 128-bit product a*b as (high, low) uint64, from 32-bit halves."""
-    a0, a1, b0, b1 = a & _M32, a >> _U32, b & _M32, b >> _U32
-    p00, p01, p10, p11 = a0 * b0, a0 * b1, a1 * b0, a1 * b1
-    mid1 = p10 + (p00 >> _U32)
-    mid2 = p01 + (mid1 & _M32)
-    return p11 + (mid1 >> _U32) + (mid2 >> _U32), (p00 & _M32) | (mid2 << _U32)
+    """The full 128-bit product a*b as (high, low) uint64."""
+    return _wide_product(a, b)
 
 
 @njit(cache=True)
@@ -314,24 +325,15 @@ def _put_row(out, pos, row, piece_bytes, piece_starts):
     return _put_bytes(out, pos, piece_bytes, piece_starts[C], piece_starts[C + 1])
 
 
-@njit(cache=True, parallel=True)
-def format_kernel(bits, piece_bytes, piece_starts, slot, block, scratch, buf, ends):
-    """The rows in blocks of `block`: each block formatted in parallel into `slot`-byte
-    cells of `scratch`, its row lengths turned into running ends (into `ends`), and its
-    rows copied back to back into `buf` in parallel."""
-    T = bits.shape[0]
-    end = 0
-    for first in range(0, T, block):
-        rows = min(block, T - first)
-        for i in prange(rows):
-            ends[first + i] = _put_row(scratch, i * slot, bits[first + i], piece_bytes,
-                                       piece_starts) - i * slot
-        for i in range(rows):
-            end += ends[first + i]
-            ends[first + i] = end
-        for i in prange(rows):
-            start = ends[first + i - 1] if first + i > 0 else 0
-            buf[start:ends[first + i]] = scratch[i * slot:i * slot + ends[first + i] - start]
+@njit(cache=True, nogil=True)
+def format_kernel(bits, piece_bytes, piece_starts, buf, ends):
+    """The rows back to back into buf (room for the longest text: MAX_VALUE_CHARS a
+    value), ends[r] the end of row r.  Releases the GIL: threads format parts of a table
+    at once."""
+    pos = 0
+    for r in range(bits.shape[0]):
+        pos = _put_row(buf, pos, bits[r], piece_bytes, piece_starts)
+        ends[r] = pos
 
 
 # ---- MCAP message records ------------------------------------------------------------
