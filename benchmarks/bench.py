@@ -108,21 +108,30 @@ def latency(robot):
     return out
 
 
-def scaling():
+def scaling(rounds=25):
+    """Per-sample cost and control step for random chains of N = 7 .. 112 joints.  The
+    chains are timed in interleaved rounds (each N once per round), so that the machine's
+    drift in speed during the run falls on all of them alike; medians over the rounds."""
     from conftest import random_robot
     rng = np.random.default_rng(2)
-    rows = []
+    cases = []
     for N in (7, 14, 28, 56, 112):
         robot = random_robot(rng, N)
         T = 2000
         qs = rng.uniform(-1, 1, (5, T, N))
-        per_sample = median_time(lambda: ej.ejnea(robot, *qs), 10) / T
         fl = FeedbackLinearization(robot, Gains.from_poles(20.0, N))
         one = qs[:, 0]
         tau_e, dtau_e, _ = ej.elastic_torques(robot, *one)
-        step = median_time(lambda: fl.torque(0.0, one[0], one[1], tau_e, dtau_e, one), 50, 5)
-        rows.append((N, per_sample, step))
-    return rows
+        cases.append((N, T, lambda robot=robot, qs=qs: ej.ejnea(robot, *qs),
+                      lambda fl=fl, one=one, e=tau_e, de=dtau_e: fl.torque(0.0, one[0], one[1],
+                                                                           e, de, one)))
+    times = {N: ([], []) for N, *_ in cases}
+    for _ in range(rounds):
+        for N, T, batch, step in cases:
+            times[N][0].append(median_time(batch, 1) / T)
+            times[N][1].append(median_time(step, 5, 5))
+    return [(N, statistics.median(times[N][0]), statistics.median(times[N][1]))
+            for N, *_ in cases]
 
 
 def command_times():

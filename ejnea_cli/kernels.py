@@ -56,14 +56,17 @@ _BINOM = np.array([[1.0, 0.0, 0.0, 0.0],
 LANES = 16   # samples processed side by side: every helper loops over them (SIMD)
 
 # The work array of a block, S[j, slot] = one derivative sequence (K, 3, lanes) of body j
-# (j = 0 the base, j = N the tip): w, al, a (17)-(21); f, n (33)-(36), F, N (27), (30),
-# r_j, and three scratch sequences.  Its shape is a compile-time constant apart from N, so
-# the distance between any two sequences a helper touches is a constant: the compiler
-# then knows they do not overlap and vectorises over the lanes without run-time checks.
-# The helpers below are inlined into `_blocks`: the Leibniz sums by numba (their unrolled
-# sums vectorise best that way), the plain maps by LLVM (forceinline; cheaper to compile).
-SLOTS = 11
-W, AL, A, FJ, NJ, FC, NC, R, T1, T2, EW = range(SLOTS)
+# (j = 0 the base, j = N the tip): w, al, a (17)-(21); F, N (27), (30); r_j; a scratch
+# sequence.  The backward pass reuses the slots that the forward pass no longer needs:
+# f, n (33)-(36) take the places of w, al, and its second scratch sequence that of a.
+# Its shape is a compile-time constant apart from N, so the distance between any two
+# sequences a helper touches is a constant: the compiler then knows they do not overlap
+# and vectorises over the lanes without run-time checks.  The helpers below are inlined
+# into `_blocks`: the Leibniz sums by numba (their unrolled sums vectorise best that
+# way), the plain maps by LLVM (forceinline; cheaper to compile).
+SLOTS = 7
+W, AL, A, FC, NC, R, T1 = range(SLOTS)
+FJ, NJ, T2 = W, AL, A              # the backward pass's f, n and scratch
 
 
 @njit(cache=True, inline="always")
@@ -186,8 +189,6 @@ def _blocks(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, K
         _set(S[0, W], zero, K, L)
         _set(S[0, AL], zero, K, L)
         _set(S[0, A], minus_g, K, L)                                         # a_0 = -g
-        _set(S[N, FJ], f_tip, K, L)
-        _set(S[N, NJ], n_tip, K, L)
         for i in range(N):
             QD[i] = 0.0
             CS[i] = 0.0
@@ -209,10 +210,11 @@ def _blocks(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, K
             th, dd, c, s = QD[i, 0], QD[i, 1], CS[i, 0], CS[i, 1]
             w, al, acc = S[i, W], S[i, AL], S[i, A]                       # body i-1
             w1, al1, acc1 = S[i + 1, W], S[i + 1, AL], S[i + 1, A]        # body i
-            r, t1, t2, ew = S[i, R], S[i, T1], S[i, T2], S[i, EW]
+            r, t1 = S[i, R], S[i, T1]
+            t2 = acc                # a_{i-1} is needed no more: the scratch in its place
+            ew = t1                 # E w_{i-1}, once t1 is free
             # parent side of (21): a + al x r + w x (w x r), in body i-1
             _set(t1, zero, K, L)
-            _add(acc, acc, t2, K, L, 0.0)
             if jtype[i] == PRISMATIC:                     # r_i = p_tree + d_i R_tree z moves
                 for e in range(3):
                     rz, pe = R_tree[i, e, 2], p_tree[i, e]
@@ -252,6 +254,8 @@ def _blocks(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, K
             _inertia_times(inertia[i], w1, t1, K, L)
             _cross(w1, t1, S[i, NC], K, L)
         # ---- backward recursion, tip to base: (33)-(41) --------------------------------
+        _set(S[N, FJ], f_tip, K, L)                   # in place of the tip's w, al
+        _set(S[N, NJ], n_tip, K, L)
         for i in range(N - 1, -1, -1):
             t1, t2 = S[i, T1], S[i, T2]                   # E_{i+1}^T f_{i+1}, ... n_{i+1}
             if i == N - 1:
