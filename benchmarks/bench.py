@@ -179,7 +179,7 @@ def long_runs():
         exe = Path(sys.executable).with_name("ejnea")
         engine = median_time(lambda: ej.feedforward(ej.load_robot(LWR), ej.load_trajectory(
             {"unit": "deg", "duration": 36, "sample_time": 0.001,
-             "start": [0] * 7, "goal": [90] * 7})), 3) * 100
+             "start": [0] * 7, "goal": [90] * 7})), 9) * 100
         for fmt in ("csv", "mcap"):
             out = Path(d) / f"hour.{fmt}"
             t0 = time.perf_counter()

@@ -193,13 +193,16 @@ def feedforward_to_file(robot, traj, output, fmt, attachments=(), plot_dir=None)
     """What `ejnea feedforward ROBOT TRAJ -o OUTPUT [--plot PLOT_DIR]` does: compute the
     feedforward of `robot` along `traj`, write it atomically to `output` (the same bytes)
     and, if asked, draw the figures into `plot_dir`; returns the run's Summary."""
-    from .nominal import Summary, computed_ahead, feedforward_chunks
+    from .nominal import CHUNK, Summary, computed_ahead, feedforward_chunks
     from .outputs import write_result
     from .specs import check_pair
 
     check_pair(robot, traj)
     summary = Summary(robot)
-    chunks = summary.watch(computed_ahead(feedforward_chunks(robot, traj)))
+    chunks = feedforward_chunks(robot, traj)
+    if traj.num_samples > CHUNK:            # several chunks: compute the next meanwhile
+        chunks = computed_ahead(chunks)
+    chunks = summary.watch(chunks)
     if plot_dir is not None:
         from . import plot as plotting
         plotting.target(plot_dir)               # a bad plot target fails before computing

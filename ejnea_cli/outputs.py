@@ -91,17 +91,15 @@ class _WriteBehind:
     """A binary file written by a thread of its own: `write` queues the data and returns
     (while at most _BEHIND_ITEMS pieces wait), so the caller formats and compresses the
     next data while the system copies this one.  Small writes are gathered into pieces of
-    _GATHER_BYTES.  The data passed must not change afterwards.  An error of the thread
-    is raised by the next `write` or by `finish`."""
+    _GATHER_BYTES; the thread starts with the first piece (a small file is written at
+    `finish`, by the caller).  The data passed must not change afterwards.  An error of
+    the thread is raised by the next `write` or by `finish`."""
 
     def __init__(self, f):
         import queue
-        import threading
 
         self._f, self._pos, self._small = f, f.tell(), bytearray()
-        self._queue, self._error = queue.Queue(maxsize=_BEHIND_ITEMS), None
-        self._thread = threading.Thread(target=self._run, name="ejnea-write", daemon=True)
-        self._thread.start()
+        self._queue, self._error, self._thread = queue.Queue(maxsize=_BEHIND_ITEMS), None, None
 
     def _run(self):
         while (data := self._queue.get()) is not None:
@@ -110,6 +108,14 @@ class _WriteBehind:
                     self._f.write(data)
                 except BaseException as e:    # raised in the writing thread instead
                     self._error = e
+
+    def _put(self, data):
+        if self._thread is None:
+            import threading
+
+            self._thread = threading.Thread(target=self._run, name="ejnea-write", daemon=True)
+            self._thread.start()
+        self._queue.put(data)
 
     def _check(self):
         if self._error is not None:
@@ -125,9 +131,9 @@ class _WriteBehind:
                 return n
             data, self._small = self._small, bytearray()
         elif self._small:
-            self._queue.put(self._small)
+            self._put(self._small)
             self._small = bytearray()
-        self._queue.put(data)
+        self._put(data)
         return n
 
     def tell(self) -> int:
@@ -135,6 +141,10 @@ class _WriteBehind:
 
     def finish(self, ok=True):
         """Write what waits (ok) or drop it, and end the thread; raise its error (ok)."""
+        if self._thread is None:
+            if ok and self._small:
+                self._f.write(self._small)
+            return
         if ok and self._small:
             self._queue.put(self._small)
         elif not ok:

@@ -93,6 +93,12 @@ def test_written_behind_writes_the_same_bytes_in_order(rng):
             assert out.tell() == sum(len(q) for q in pieces[:k + 1])
     assert bytes(f.data) == b"".join(p.tobytes() for p in pieces)
     assert not _threads("ejnea-write")
+    small = _File()
+    with written_behind(small) as out:       # under one gathered piece: no thread at all
+        out.write(b"header\n")
+        out.write(bytes(1000))
+        assert not _threads("ejnea-write") and small.data == b""
+    assert small.data == b"header\n" + bytes(1000)
 
 
 def test_written_behind_raises_the_writing_error_and_stops():
