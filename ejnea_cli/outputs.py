@@ -366,10 +366,9 @@ def joint_state_messages(names, t, position, velocity, effort):
     return msgs
 
 
-# zstd level 1, not the library's default 3: on these number texts it is ~2.5 times as
-# fast and compresses better (3.1 : 1 against 2.7 : 1 on the LWR's messages); with a
-# 2^17-byte window (a chunk is 2^20) and a 2^12-entry hash table it is another ~15 %
-# faster and compresses a little better still (3.16 : 1).
+# zstd level 1, not the library's default 3, with a 2^17-byte window (a chunk is 2^20)
+# and a 2^12-entry hash table: on these messages it compresses 2.9 times as fast as
+# level 3, and the file is 11 % smaller.
 ZSTD_LEVEL = 1
 ZSTD_PARAMS = {"window_log": 17, "hash_log": 12}
 
