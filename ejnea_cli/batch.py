@@ -459,8 +459,8 @@ def _executor(workers, scheduler, njobs, connect_timeout=CONNECT_TIMEOUT):
         return client.get_executor(pure=False), client
     cores = default_workers()
     n = max(1, min(workers or cores, njobs))
-    # 'spawn': fresh worker interpreters; forking a process that has run the engine's
-    # OpenMP kernel (or holds other threads, e.g. a notebook's) can abort or deadlock
+    # 'spawn': fresh worker interpreters; forking a process that holds threads (the
+    # engine's pool, a notebook's) can deadlock the child
     ctx = multiprocessing.get_context("spawn")
     return ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_worker_init,
                                initargs=(max(1, cores // n),)), None
