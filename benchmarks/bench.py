@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import resource
 import statistics
 import subprocess
 import sys
@@ -24,7 +23,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
 import ejnea_cli as ej                                        # noqa: E402
-from ejnea_cli.control import FeedbackLinearization, Gains, crba  # noqa: E402
+from ejnea_cli.control import FeedbackLinearization, Gains  # noqa: E402
 
 LWR = ROOT / "robots" / "kuka_lwr.yaml"
 LWR_TRAJ = ROOT / "trajectories" / "lwr_rest_to_rest.yaml"

@@ -5,11 +5,13 @@
 """
 from __future__ import annotations
 
+import queue
+import threading
 from dataclasses import dataclass
 
 import numpy as np
 
-from .engine import PARALLEL_FROM, motor_side, tau_e_derivatives, use_threads
+from .engine import PARALLEL_FROM, cores, motor_side, set_cores, tau_e_derivatives, use_threads
 from .model import Robot
 from .trajectory import Trajectory
 
@@ -105,11 +107,6 @@ def computed_ahead(chunks):
     uses the one before (the engine and numpy release the GIL: writing a chunk overlaps
     computing the next).  At most two items wait; the thread keeps the caller's engine
     core limit, and an error it meets is raised here, in order."""
-    import queue
-    import threading
-
-    from .engine import cores, set_cores
-
     ready, stop, limit, end = queue.Queue(maxsize=1), threading.Event(), cores(), object()
 
     def hand_over(item):

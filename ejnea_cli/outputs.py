@@ -220,11 +220,12 @@ def _format_call(run, bits, piece_bytes, starts, slot):
     return buf[:ends[-1] if T else 0], ends
 
 
-def _text_parts(table, pieces, rows_at_once):
+def _text_parts(table, pieces, rows_at_once=None):
     """The rows of a (T, C) float table as text, (buf, ends) for consecutive parts of
-    them (see `format_rows`): rows_at_once rows (or fewer, as _CALL_BYTES allows) are
-    cut into one part per core, of at most _BLOCK_BYTES of cells each, and formatted at
-    once; without numba loaded, by the ahead-of-time build on this thread."""
+    them (see `format_rows`): rows_at_once rows (at most, and by default, as many as
+    _CALL_BYTES of cells allow) are cut into one part per core, of at most _BLOCK_BYTES
+    of cells each, and formatted at once; without numba loaded, by the ahead-of-time
+    build on this thread."""
     table = np.asarray(table, dtype=np.float64)
     if table.ndim != 2:
         raise ValueError(f"table must be 2-D (T, C), got shape {table.shape}")
@@ -232,7 +233,8 @@ def _text_parts(table, pieces, rows_at_once):
     piece_bytes, starts = _piece_arrays(pieces, C)
     bits = np.ascontiguousarray(table).view(np.uint64)
     slot = MAX_VALUE_CHARS * C + int(starts[-1])
-    rows_at_once = max(1, min(rows_at_once, _CALL_BYTES // max(slot, 1)))
+    most = max(1, _CALL_BYTES // max(slot, 1))
+    rows_at_once = min(rows_at_once or most, most)
     n = cores() if numba_loaded() else 1
     run = jit("textfmt").format_kernel if n > 1 else kernel("textfmt", "format_kernel")
     for lo in range(0, T, rows_at_once):
@@ -252,7 +254,7 @@ def format_rows(table, pieces) -> tuple[np.ndarray, np.ndarray]:
     rows back to back, ends (T,) int64 with row r = buf[ends[r-1]:ends[r]] and
     ends[-1] == len(buf).
     """
-    parts = list(_text_parts(table, pieces, _CALL_BYTES))
+    parts = list(_text_parts(table, pieces))
     if len(parts) == 1:
         return parts[0]
     offsets = np.cumsum([0] + [len(buf) for buf, _ in parts[:-1]])

@@ -177,6 +177,24 @@ def test_same_bytes_for_a_long_run(monkeypatch):
     assert write_bulk(calls, "zstd", MB) == write_reference(calls, "zstd", MB)
 
 
+@pytest.mark.parametrize("pending", [1, 2 * MB])
+def test_same_bytes_whatever_waits_for_compression(monkeypatch, pending):
+    """Chunks compressed in the background are written in order whether every call
+    waits for them all (a cap of 1 byte) or several calls leave some waiting; metadata
+    and attachments come after all of them."""
+    monkeypatch.setattr(mcapw, "_PENDING_BYTES", pending)
+    rng = np.random.default_rng(8)
+    calls = [("start", ()), ("register_schema", ("s", "jsonschema", b"{}")),
+             ("register_channel", ("/a", "json", 1))]
+    for k in range(12):
+        calls.append(("messages", (random_batch(rng, 700, 1, False), [])))
+        if k == 5:
+            calls.append(("add_metadata", ("m", {"k": str(k)})))
+    calls += [("add_attachment", (1, 2, "a.yaml", "application/yaml", b"x: 1\n")),
+              ("finish", ())]
+    assert write_bulk(calls, "zstd", 64 * 1024) == write_reference(calls, "zstd", 64 * 1024)
+
+
 def test_compressors_match_in_threads():
     """Compression in worker threads gives the bytes of the reference's one-shot calls."""
     data = [SOURCE[i:i + MB].tobytes() for i in range(0, 6 * MB, MB)]
