@@ -185,7 +185,7 @@ def _blocks(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, K
     zero, minus_g = np.zeros(3), -gravity
     f_tip, n_tip = wrench_tip[:3], wrench_tip[3:]
     for lo in range(0, T, lanes):
-        L = min(lanes, T - lo)
+        L = 1 if lanes == 1 else min(lanes, T - lo)      # one lane: a constant, no loops
         _set(S[0, W], zero, K, L)
         _set(S[0, AL], zero, K, L)
         _set(S[0, A], minus_g, K, L)                                         # a_0 = -g
