@@ -54,6 +54,7 @@ _BINOM = np.array([[1.0, 0.0, 0.0, 0.0],
                    [1.0, 2.0, 1.0, 0.0],
                    [1.0, 3.0, 3.0, 1.0]])
 LANES = 16   # samples processed side by side: every helper loops over them (SIMD)
+STRETCH = 4 * LANES   # samples that ejnea_kernel takes through the recursion at a time
 
 # The work array of a block, S[j, slot] = one derivative sequence (K, 3, lanes) of body j
 # (j = 0 the base, j = N the tip): w, al, a (17)-(21); F, N (27), (30); r_j; a scratch
@@ -383,20 +384,25 @@ def motor_layer_kernel(B, F, K, ks, q, dq, ddq, tau_e, dtau_e, ddtau_e, out):
 @njit(cache=True, nogil=True)
 def ejnea_kernel(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, B, F, K, ks,
                  q, dq, ddq, d3q, d4q, tau):
-    """(44): tau_d for the link motion q, q', .., q'''' (T, N each) in one compiled call;
-    a single sample (T = 1) goes through blocks of one lane."""
+    """(44): tau_d for the link motion q, q', .., q'''' (T, N each) in one compiled call,
+    STRETCH samples at a time (their recursion inputs and outputs stay in the cache); a
+    single sample (T = 1) goes through blocks of one lane."""
     T, N = q.shape
-    Q = np.empty((T, N, 5))
-    for t in range(T):
-        for i in range(N):
-            Q[t, i, 0], Q[t, i, 1], Q[t, i, 2] = q[t, i], dq[t, i], ddq[t, i]
-            Q[t, i, 3], Q[t, i, 4] = d3q[t, i], d4q[t, i]
-    e = np.empty((T, N, 3))
-    if T == 1:
-        _blocks(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, 3, 1, e)
-    else:
-        _blocks(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, 3, LANES, e)
-    for t in range(T):
-        for i in range(N):
-            tau[t, i] = _motor(B[i], F[i], K[i], ks[i], q[t, i], dq[t, i], ddq[t, i],
-                               e[t, i, 0], e[t, i, 1], e[t, i, 2])[3]             # (42)-(43)
+    Q = np.empty((min(T, STRETCH), N, 5))
+    e = np.empty((min(T, STRETCH), N, 3))
+    for lo in range(0, T, STRETCH):
+        n = min(STRETCH, T - lo)
+        for t in range(n):
+            for i in range(N):
+                Q[t, i, 0], Q[t, i, 1], Q[t, i, 2] = q[lo + t, i], dq[lo + t, i], ddq[lo + t, i]
+                Q[t, i, 3], Q[t, i, 4] = d3q[lo + t, i], d4q[lo + t, i]
+        if T == 1:
+            _blocks(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q, 3, 1, e)
+        else:
+            _blocks(jtype, R_tree, p_tree, mass, com, inertia, gravity, wrench_tip, Q[:n], 3,
+                    LANES, e[:n])
+        for t in range(n):
+            for i in range(N):
+                tau[lo + t, i] = _motor(B[i], F[i], K[i], ks[i], q[lo + t, i], dq[lo + t, i],
+                                        ddq[lo + t, i], e[t, i, 0], e[t, i, 1],
+                                        e[t, i, 2])[3]                          # (42)-(43)
