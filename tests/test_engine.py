@@ -12,6 +12,7 @@ import pytest
 
 from ejnea_cli.engine import (ejnea, ejnea2, ejnea3, elastic_torques, motor_layer, rigid_torque,
                               tau_e_derivatives)
+from ejnea_cli.kernels import LANES, STRETCH
 from ejnea_cli.model import PRISMATIC, rot_x, rot_z
 
 from conftest import random_motion, random_robot, smooth_path
@@ -179,3 +180,16 @@ def test_batches_split_over_threads_equal_the_serial_kernel(rng, monkeypatch):
                                atol=1e-14 * np.abs(tau).max())
     one = np.array([ejnea(robot, *(x[t] for x in qs), tip_wrench=wrench) for t in (0, 96, 196)])
     np.testing.assert_allclose(one, tau[[0, 96, 196]], rtol=0, atol=1e-14 * np.abs(tau).max())
+
+
+@pytest.mark.parametrize("T", [1, 2, LANES - 1, STRETCH, STRETCH + 1, 2 * STRETCH + LANES + 3])
+def test_tau_d_in_one_call_equals_the_two_stage_path(rng, T):
+    """ejnea's single compiled call (taken in stretches of samples, blocks of lanes) gives
+    what tau_e, tau_e', tau_e'' followed by the motor layer give, for every T around
+    the stretch and block lengths."""
+    robot = random_robot(rng, 5, (1,))
+    qs = random_motion(rng, 5, T)
+    wrench = rng.normal(size=6)
+    two_stage = motor_layer(robot, *qs[:3], *elastic_torques(robot, *qs, tip_wrench=wrench))[3]
+    np.testing.assert_allclose(ejnea(robot, *qs, tip_wrench=wrench), two_stage, rtol=0,
+                               atol=1e-13 * np.abs(two_stage).max())
