@@ -20,7 +20,7 @@ import os
 import signal
 import threading
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from contextlib import contextmanager
+from contextlib import closing, contextmanager
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -202,13 +202,14 @@ def feedforward_to_file(robot, traj, output, fmt, attachments=(), plot_dir=None)
     chunks = feedforward_chunks(robot, traj)
     if traj.num_samples > CHUNK:            # several chunks: compute the next meanwhile
         chunks = computed_ahead(chunks)
-    chunks = summary.watch(chunks)
-    if plot_dir is not None:
-        from . import plot as plotting
-        plotting.target(plot_dir)               # a bad plot target fails before computing
-        collected = plotting.Collector(traj.num_samples)
-        chunks = collected.watch(chunks)
-    write_result(output, fmt, _stoppable(chunks), robot, traj, attachments)
+    with closing(chunks):                   # a failed write stops the computing at once
+        watched = summary.watch(chunks)
+        if plot_dir is not None:
+            from . import plot as plotting
+            plotting.target(plot_dir)           # a bad plot target fails before computing
+            collected = plotting.Collector(traj.num_samples)
+            watched = collected.watch(watched)
+        write_result(output, fmt, _stoppable(watched), robot, traj, attachments)
     if plot_dir is not None:
         t, series = collected.result()
         summary.figures = plotting.save(plotting.figures(t, series, plotting.meta_for(robot, traj)),

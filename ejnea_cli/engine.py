@@ -24,6 +24,7 @@ COLD_PARALLEL_FROM = 200_000  # the same while numba is not loaded yet (loading 
 BLOCK = 16                    # parts begin at whole blocks of kernels.LANES samples
 CORES = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 _POOL = []
+_POOL_LOCK = threading.Lock()
 _LOCAL = threading.local()    # .cores: this thread's limit, see set_cores
 
 
@@ -36,8 +37,9 @@ def set_cores(n: int) -> int:
 
 
 def cores() -> int:
-    """This thread's limit (see set_cores)."""
-    return getattr(_LOCAL, "cores", CORES)
+    """The cores this thread spreads its work over: its limit (see set_cores), at most
+    the machine's."""
+    return min(getattr(_LOCAL, "cores", CORES), CORES)
 
 
 def use_threads(T: int) -> bool:
@@ -86,7 +88,7 @@ def _on_all_cores(name: str, T: int, call) -> None:
     `name` (it releases the GIL): one part of the T samples per core at once, cut at whole
     blocks."""
     run = getattr(jit("kernels"), name)
-    n = min(CORES, cores())
+    n = cores()
     cuts = [min(T, T * k // n // BLOCK * BLOCK) for k in range(n)] + [T]
     on_all_cores([partial(call, run, a, b) for a, b in zip(cuts, cuts[1:]) if b > a]
                  or [partial(call, run, 0, T)])
@@ -94,15 +96,23 @@ def _on_all_cores(name: str, T: int, call) -> None:
 
 def on_all_cores(calls) -> list:
     """The results of the calls (functions of no arguments that release the GIL while
-    they work), run on this thread's cores at once (see set_cores): on a shared pool of
-    threads, this thread taking the last one."""
-    if len(calls) < 2 or cores() < 2:
+    they work), at most this thread's cores of them at once (see set_cores): each core
+    takes every n-th call, on a shared pool of threads, this thread taking the last."""
+    n = min(len(calls), cores())
+    if n < 2:
         return [call() for call in calls]
-    if not _POOL:
-        _POOL.append(ThreadPoolExecutor(max(1, CORES - 1), thread_name_prefix="ejnea"))
-    jobs = [_POOL[0].submit(call) for call in calls[:-1]]
-    last = calls[-1]()
-    return [job.result() for job in jobs] + [last]
+    with _POOL_LOCK:
+        if not _POOL:
+            _POOL.append(ThreadPoolExecutor(max(1, CORES - 1), thread_name_prefix="ejnea"))
+
+    def run(k):
+        return [call() for call in calls[k::n]]
+    jobs = [_POOL[0].submit(run, k) for k in range(n - 1)]
+    last = run(n - 1)
+    results = [None] * len(calls)
+    for k, part in enumerate([job.result() for job in jobs] + [last]):
+        results[k::n] = part
+    return results
 
 
 def _batched(qs):

@@ -112,10 +112,11 @@ class BulkWriter:
     `compression` is "zstd", "lz4" or "" (none); `zstd_level` None is the reference's
     `zstandard.compress` (level 3), else that zstd level, refined by `zstd_params`
     (zstandard.ZstdCompressionParameters fields, e.g. hash_log) if given; the bytes then
-    differ from the reference's, the records do not."""
+    differ from the reference's, the records do not.  `threads`: how many compress at
+    once (default: one per core)."""
 
     def __init__(self, stream, chunk_size=1024 * 1024, compression="zstd", zstd_level=None,
-                 zstd_params=None):
+                 zstd_params=None, threads=None):
         if compression not in _COMPRESSORS:
             raise ValueError(f"unknown compression {compression!r} (valid: 'zstd', 'lz4', '')")
         self._compress = _COMPRESSORS[compression]
@@ -130,7 +131,7 @@ class BulkWriter:
         self._stream = stream
         self._chunk_size = chunk_size
         self._compression = compression
-        self._pool = ThreadPoolExecutor(os.cpu_count() or 1)
+        self._pool = ThreadPoolExecutor(threads or os.cpu_count() or 1)
         self._open = _OpenChunk()
         self._pending, self._pending_bytes = deque(), 0   # (chunk, compression job)
         self._schemas, self._channels = {}, {}

@@ -113,8 +113,9 @@ class _WriteBehind:
         if self._thread is None:
             import threading
 
-            self._thread = threading.Thread(target=self._run, name="ejnea-write", daemon=True)
-            self._thread.start()
+            thread = threading.Thread(target=self._run, name="ejnea-write", daemon=True)
+            thread.start()
+            self._thread = thread
         self._queue.put(data)
 
     def _check(self):
@@ -140,18 +141,23 @@ class _WriteBehind:
         return self._pos
 
     def finish(self, ok=True):
-        """Write what waits (ok) or drop it, and end the thread; raise its error (ok)."""
+        """Write what waits (ok) or drop it, and end the thread (also when interrupted
+        meanwhile); raise its error (ok)."""
         if self._thread is None:
             if ok and self._small:
                 self._f.write(self._small)
             return
-        if ok and self._small:
-            self._queue.put(self._small)
-        elif not ok:
-            self._error = self._error or OSError("abandoned")
-        self._queue.put(None)
-        self._thread.join()
-        if ok:
+        complete = False
+        try:
+            if ok and self._small:
+                self._queue.put(self._small)
+            complete = ok
+        finally:
+            if not complete:
+                self._error = self._error or OSError("abandoned")   # the thread skips the rest
+            self._queue.put(None)
+            self._thread.join()
+        if complete:
             self._check()
 
 
@@ -164,12 +170,12 @@ def written_behind(f):
     """`f` (a binary file) as a _WriteBehind for the block; everything is written when
     the block completes, nothing more after an error."""
     behind = _WriteBehind(f)
+    complete = False
     try:
         yield behind
-    except BaseException:
-        behind.finish(ok=False)
-        raise
-    behind.finish()
+        complete = True
+    finally:
+        behind.finish(ok=complete)
 
 
 def _read_umask():
@@ -392,7 +398,7 @@ def write_mcap(f, chunks, robot, traj, attachments=(), layout=FEEDFORWARD, extra
     from .mcapw import BulkWriter
 
     N = robot.N
-    w = BulkWriter(f, zstd_level=ZSTD_LEVEL, zstd_params=ZSTD_PARAMS)
+    w = BulkWriter(f, zstd_level=ZSTD_LEVEL, zstd_params=ZSTD_PARAMS, threads=cores())
     w.start(profile="", library=f"ejnea {__version__}")
     schema = w.register_schema(layout.schema_name, "jsonschema",
                                json.dumps(message_schema(robot, layout)).encode())

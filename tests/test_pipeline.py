@@ -154,3 +154,51 @@ def test_text_formatted_on_all_cores_equals_one_core(rng, monkeypatch):
     assert f_all.getvalue() == f_one.getvalue()
     rows = one[0].tobytes().splitlines(keepends=True)
     assert rows[:50] == [(",".join(repr(v) for v in r) + "\n").encode() for r in table[:50].tolist()]
+
+
+def test_work_on_all_cores_keeps_to_the_core_limit(monkeypatch):
+    """However many parts there are, at most the thread's limit of them run at once, and
+    the results come back in order."""
+    import time
+
+    monkeypatch.setattr(engine, "CORES", 8)
+    monkeypatch.setattr(engine, "_POOL", [])          # a pool with a thread for each core
+    running, most, lock = [0], [0], threading.Lock()
+
+    def part(k):
+        with lock:
+            running[0] += 1
+            most[0] = max(most[0], running[0])
+        time.sleep(0.01)                              # releases the GIL, as the kernels do
+        with lock:
+            running[0] -= 1
+        return k
+
+    old = engine.set_cores(3)
+    try:
+        assert engine.on_all_cores([lambda k=k: part(k) for k in range(11)]) == list(range(11))
+    finally:
+        engine.set_cores(old)
+        engine._POOL[0].shutdown()
+    assert most[0] == 3
+
+
+def test_a_failed_write_stops_the_computing_at_once(tmp_path, monkeypatch):
+    """When writing fails, the chunk computed ahead is dropped and its thread ends even
+    while the error is still held (no wait for the garbage collector)."""
+    from ejnea_cli import batch, nominal
+
+    robot = ejnea_cli.load_robot(LWR)
+    traj = ejnea_cli.load_trajectory({"duration": 3, "sample_time": 0.0001,
+                                      "start": [0] * 7, "goal": [1] * 7})
+    assert traj.num_samples > nominal.CHUNK
+
+    def failing_csv(f, chunks, N, names):
+        next(iter(chunks))
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(outputs, "write_csv", failing_csv)
+    with pytest.raises(outputs.OutputError, match="No space left") as failure:
+        batch.feedforward_to_file(robot, traj, tmp_path / "r.csv", "csv")
+    assert failure.value is not None and not _threads("ejnea-ahead")
+    assert list(tmp_path.iterdir()) == []
