@@ -269,7 +269,8 @@ class BulkWriter:
         return chunks
 
     def _write_chunks(self, chunks):
-        """Queue the chunks for compression on all cores; write those that are done."""
+        """Queue the chunks for compression on the writer's threads; write those that are
+        done."""
         for chunk in chunks:
             self._pending.append((chunk, self._pool.submit(_pack, self._compress, chunk.data)))
             self._pending_bytes += len(chunk.data)

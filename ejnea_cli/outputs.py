@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import json
 import os
+import queue
 import tempfile
+import threading
 from contextlib import contextmanager
 from dataclasses import dataclass
 from functools import partial
@@ -87,6 +89,10 @@ def atomic_file(path):
         raise
 
 
+_BEHIND_ITEMS = 8         # pieces of data waiting for the writing thread, at most
+_GATHER_BYTES = 1 << 20
+
+
 class _WriteBehind:
     """A binary file written by a thread of its own: `write` queues the data and returns
     (while at most _BEHIND_ITEMS pieces wait), so the caller formats and compresses the
@@ -96,8 +102,6 @@ class _WriteBehind:
     the thread is raised by the next `write` or by `finish`."""
 
     def __init__(self, f):
-        import queue
-
         self._f, self._pos, self._small = f, f.tell(), bytearray()
         self._queue, self._error, self._thread = queue.Queue(maxsize=_BEHIND_ITEMS), None, None
 
@@ -111,8 +115,6 @@ class _WriteBehind:
 
     def _put(self, data):
         if self._thread is None:
-            import threading
-
             thread = threading.Thread(target=self._run, name="ejnea-write", daemon=True)
             thread.start()
             self._thread = thread
@@ -159,10 +161,6 @@ class _WriteBehind:
             self._thread.join()
         if complete:
             self._check()
-
-
-_BEHIND_ITEMS = 8         # pieces of data waiting for the writing thread, at most
-_GATHER_BYTES = 1 << 20
 
 
 @contextmanager
@@ -279,11 +277,6 @@ def format_float(x) -> str:
     return format_bytes(np.array([[x]], dtype=np.float64), (b"", b"")).decode("ascii")
 
 
-def _text_blocks(table, pieces):
-    """The rows of a table as text, (buf, ends) per part, _ROWS rows at a time."""
-    return _text_parts(table, pieces, _ROWS)
-
-
 # ---- CSV -------------------------------------------------------------------------------
 
 def write_csv(f, chunks, N: int, names=FEEDFORWARD.names):
@@ -292,7 +285,7 @@ def write_csv(f, chunks, N: int, names=FEEDFORWARD.names):
     f.write((",".join(columns(N, names)) + "\n").encode())
     pieces = [b""] + [b","] * (len(names) * N) + [b"\n"]
     for part in chunks:
-        for buf, _ in _text_blocks(part.table(), pieces):
+        for buf, _ in _text_parts(part.table(), pieces, _ROWS):
             f.write(buf.data)
 
 
@@ -419,7 +412,7 @@ def write_mcap(f, chunks, robot, traj, attachments=(), layout=FEEDFORWARD, extra
             w.add_messages(joint_states, ns, ns, seqs, msgs.reshape(-1),
                            np.arange(1, T + 1) * msgs.shape[1])
         lo = 0
-        for buf, ends in _text_blocks(part.table(), pieces):
+        for buf, ends in _text_parts(part.table(), pieces, _ROWS):
             hi = lo + len(ends)
             w.add_messages(channel, ns[lo:hi], ns[lo:hi], seqs[lo:hi], buf, ends)
             lo = hi
