@@ -6,7 +6,7 @@ Makes N copies of trajectories/lwr_rest_to_rest.yaml with slightly different goa
 each job computes something different) and a manifest pairing robots/kuka_lwr.yaml with
 all of them, in a temporary directory; then
 
-1. runs the batch through the Python API (`ejnea_cli.batch.run_batch`, workers=-j);
+1. runs the batch through the Python API (`ejnea_cli.app.batch.run_batch`, workers=-j);
 2. runs it again through the command line (`python -m ejnea_cli batch MANIFEST -j N`,
    i.e. with interpreter start, manifest parsing, progress lines and summary.csv);
 3. times, in this process on one core, what a job costs without any batch machinery:
@@ -33,10 +33,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import ejnea_cli  # noqa: E402
-from ejnea_cli.batch import load_manifest, run_batch  # noqa: E402
-from ejnea_cli.engine import set_cores  # noqa: E402
-from ejnea_cli.nominal import Summary, feedforward_chunks  # noqa: E402
-from ejnea_cli.outputs import write_csv, write_result  # noqa: E402
+from ejnea_cli.app.batch import load_manifest, run_batch  # noqa: E402
+from ejnea_cli.core.engine import set_cores  # noqa: E402
+from ejnea_cli.core.nominal import Summary, feedforward_chunks  # noqa: E402
+from ejnea_cli.io.results import write_csv, write_result  # noqa: E402
 
 
 def make_jobs(base: Path, n: int) -> Path:

@@ -6,25 +6,38 @@ Python API (the same names as the command line):
     traj = load_trajectory("trajectories/lwr_rest_to_rest.yaml")
     result = feedforward(robot, traj)          # result.t, result.tau, result.phi, ... (T, N)
     tau_d = ejnea(robot, q, dq, ddq, d3q, d4q)  # (N,) or (T, N)
+
+The package is three layers, each importing only from those before it: `core` (model,
+trajectories, the compiled kernels and their array API), `io` (specs in, results and
+figures out) and `app` (the single-run pipeline, batches, the command line).
 """
-__version__ = "0.1.0"
+from .core.registry import VERSION as __version__
 
 _LAZY = {
-    "load_robot": "specs", "load_trajectory": "specs", "SpecError": "specs",
-    "Robot": "model", "from_dh": "model", "Trajectory": "trajectory",
-    "ejnea": "engine", "ejnea2": "engine", "ejnea3": "engine", "elastic_torques": "engine",
-    "rigid_torque": "engine", "tau_e_derivatives": "engine", "motor_layer": "engine",
-    "feedforward": "nominal", "feedforward_chunks": "nominal",
-    "FeedforwardResult": "nominal", "QUANTITIES": "nominal",
+    "load_robot": "io.specs", "load_trajectory": "io.specs", "SpecError": "core.errors",
+    "OutputError": "core.errors", "read_result": "io.results",
+    "Robot": "core.model", "Model": "core.model", "from_dh": "core.model",
+    "Trajectory": "core.trajectory",
+    "ejnea": "core.engine", "ejnea2": "core.engine", "ejnea3": "core.engine",
+    "elastic_torques": "core.engine", "rigid_torque": "core.engine",
+    "tau_e_derivatives": "core.engine", "motor_layer": "core.engine",
+    "spring_torque": "core.engine",
+    "crba": "core.control", "ldl": "core.control", "ldl_solve": "core.control",
+    "link_acc_jerk": "core.control", "Gains": "core.control",
+    "FeedbackLinearization": "core.control",
+    "feedforward": "core.nominal", "feedforward_chunks": "core.nominal",
+    "FeedforwardResult": "core.nominal",
+    "QUANTITIES": "core.registry",
 }
 __all__ = sorted(_LAZY)
 
 
 def __getattr__(name):
-    # Lazy imports keep `ejnea --help` fast: numba and numpy load only when used.
+    # Lazy imports keep `import ejnea_cli` cheap: numpy and the kernels load when used.
     if name in _LAZY:
         import importlib
-        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+        module = importlib.import_module(f".{_LAZY[name]}", __name__)
+        value = module.FEEDFORWARD.quantities if name == "QUANTITIES" else getattr(module, name)
         globals()[name] = value       # once: later lookups are plain attribute reads
         return value
     raise AttributeError(f"module 'ejnea_cli' has no attribute {name!r}")

@@ -1,72 +1,89 @@
-"""The kernels compiled ahead of time, when the package is installed.
+"""Builds the compiled kernels ahead of time, when the package is installed (setup.py).
 
 Loading numba costs about half a second before the first compiled call, even with its
-on-disk cache, which is most of a short `ejnea feedforward`.  So `pip install` also
-compiles the serial kernels in EXPORTS, from the same source in `kernels` and `textfmt`,
-into the extension module `ejnea_cli._aot` with numba's ahead-of-time compiler
-(numba.pycc, run by setup.py).  `kernel()` hands out that module's functions when it is
-there: it loads in about a millisecond and needs no numba.  Batches spread over the
-cores (the threads need numba's GIL-free build), text formatted on all cores, the
-controller and the plant stay with numba's just-in-time compiler (their cost is per call,
-not start-up), and so does everything when the extension was not built (the build is
-optional, e.g. without a C compiler).
+on-disk cache, which is most of a short `ejnea feedforward`.  So `pip install` compiles
+every kernel of `core.kernels`, `core.control_kernels` and `io.kernels`, from the same
+source, into the extension module `ejnea_cli._aot` with numba's ahead-of-time compiler
+(numba.pycc).  `core.compiled` and `io.compiled` take the kernels from it when it is
+there (it loads in about a millisecond and needs no numba), else from numba's
+just-in-time build (for instance when the extension could not be built).
 
-Every array is typed with layout 'A' (any strides), so the build takes whatever views
-the Python side passes.
+The extension's kernels release the GIL like the just-in-time ones, so a batch spreads
+over the cores with either build.  Arrays are typed with layout 'A' (any strides), so
+the build takes whatever views the Python side passes.  Not imported at run time.
 """
 from __future__ import annotations
 
-import importlib
-import sys
-
-try:
-    from . import _aot as BUILT
-except ImportError:
-    BUILT = None
-
 MODULE = "_aot"
 
-_A1, _A2, _A3 = "float64[:]", "float64[:, :]", "float64[:, :, :]"
-_MODEL = f"int64[:], {_A3}, {_A2}, {_A1}, {_A2}, {_A3}, {_A1}, {_A1}"   # joint_type .. wrench
-_MOTOR = f"{_A1}, {_A1}, {_A1}, {_A2}"                                   # B, F, K, spring
 
-# name: (module of kernels, signature)
-EXPORTS = {
-    "tau_e_kernel": ("kernels", f"void({_MODEL}, {_A3}, int64, {_A3})"),
-    "ejnea_kernel": ("kernels", f"void({_MODEL}, {_MOTOR}, {', '.join([_A2] * 6)})"),
-    "motor_layer_kernel": ("kernels", f"void({_MOTOR}, {', '.join([_A2] * 6)}, {_A3})"),
-    "format_kernel": ("textfmt", "void(uint64[:, :], uint8[:], int64[:], uint8[:], int64[:])"),
-    "scatter_records": ("textfmt", "void(uint8[:], int64[:], uint8[:, :], uint8[:], int64[:], "
-                                   "int64[:])"),
-}
+def _signatures():
+    """{name: (function, signature)} of every exported kernel."""
+    from numba import njit, types
+
+    from .core import control_kernels as ck
+    from .core import kernels as k
+    from .core.compiled import BUILD
+    from .core.model import Model
+    from .io import kernels as io
+
+    def array(nd, dtype=types.float64):
+        return types.Array(dtype, nd, "A")
+
+    f1, f2, f3 = array(1), array(2), array(3)
+    i64, f64, void = types.int64, types.float64, types.void
+    model = types.NamedTuple([array(1, i64), f3, f2, f1, f2, f3, f1, f1, f1, f1, f2], Model)
+
+    @njit
+    def build_version():
+        return BUILD
+
+    return {
+        "build_version": (build_version, i64()),
+        "tau_e_kernel": (k.tau_e_kernel, void(model, f1, f3, i64, f3)),
+        "ejnea_kernel": (k.ejnea_kernel, i64(model, f1, f2, f2, f2, f2, f2, f2)),
+        "motor_kernel": (k.motor_kernel, void(model, f2, f2, f2, f2, f2, f2, f3)),
+        "spring_kernel": (k.spring_kernel, void(model, f2, f2)),
+        "crba_kernel": (ck.crba_kernel, void(model, f2, f3)),
+        "ldl_kernel": (ck.ldl_kernel, void(f3, f3, f2)),
+        "ldl_solve_kernel": (ck.ldl_solve_kernel, void(f3, f2, f2, f2)),
+        "link_acc_jerk_kernel": (ck.link_acc_jerk_kernel, void(model, f1, f1, f1, f1, f1, f1, f1)),
+        "fl_torque_kernel": (ck.fl_torque_kernel, void(model, f1, f2, f1, f1, f1, f1, f2, f1)),
+        "plant_kernel": (ck.plant_kernel, void(model, f1, f1, f1, f1)),
+        "rk4_kernel": (ck.rk4_kernel, void(i64, model, f1, model, f1, f2, f1, f3, f2, f3, f2,
+                                           f64, i64, i64, i64, f2, f2)),
+        "format_kernel": (io.format_kernel, void(array(2, types.uint64), array(1, types.uint8),
+                                                 array(1, i64), array(1, types.uint8),
+                                                 array(1, i64))),
+        "scatter_records": (io.scatter_records, void(array(1, types.uint8), array(1, i64),
+                                                     array(2, types.uint8),
+                                                     array(1, types.uint8), array(1, i64),
+                                                     array(1, i64))),
+    }
 
 
-def jit(module: str):
-    """A module of kernels as numba compiles it just in time (imported on first use)."""
-    return sys.modules.get(f"{__package__}.{module}") or importlib.import_module(f".{module}",
-                                                                               __package__)
+def _gil_free_compiler():
+    """numba.pycc compiles with default flags, which keep the GIL in the wrapper; the
+    kernels are pure computation on arrays, so they are compiled to release it, as
+    numba's nogil=True does."""
+    import numba.pycc.compiler as pycc
+    from numba.core.compiler import Flags
 
+    class GilFree(Flags):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            self.release_gil = True
 
-def numba_loaded() -> bool:
-    """Whether numba's compiled code is at hand at no start-up cost: there is no
-    ahead-of-time build, or numba has been imported already."""
-    return BUILT is None or "numba" in sys.modules
-
-
-def kernel(module: str, name: str):
-    """The compiled function `name` of `module`: from the ahead-of-time build when that
-    exists and exports it (numba stays unloaded), else numba's."""
-    if BUILT is not None and name in EXPORTS:
-        return getattr(BUILT, name)
-    return getattr(jit(module), name)
+    pycc.Flags = GilFree
 
 
 def extension():
-    """The setuptools Extension that compiles EXPORTS into ejnea_cli._aot."""
+    """The setuptools Extension that compiles every kernel into ejnea_cli._aot."""
     from numba.pycc import CC
 
+    _gil_free_compiler()
     cc = CC(MODULE)
     cc.target_cpu = "host"      # built where it runs (pip builds from source)
-    for name, (module, signature) in EXPORTS.items():
-        cc.export(name, signature)(getattr(jit(module), name).py_func)
+    for name, (fn, signature) in _signatures().items():
+        cc.export(name, signature)(fn.py_func)
     return cc.distutils_extension(optional=True)

@@ -4,7 +4,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ejnea_cli.model import PRISMATIC, REVOLUTE, from_dh
+from ejnea_cli.core.model import PRISMATIC, REVOLUTE, from_dh
 
 ROOT = Path(__file__).resolve().parents[1]
 LWR = ROOT / "robots" / "kuka_lwr.yaml"

@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 
 from conftest import LWR, LWR_TRAJ, random_robot
-from ejnea_cli import kernels
-from ejnea_cli.engine import tip_wrench_in_last_joint
+from ejnea_cli.core import kernels
+from ejnea_cli.core.engine import tip_wrench_in_last_joint
 
 COLD_COMMAND = r"""
 import sys
-from ejnea_cli.cli import main
+from ejnea_cli.app.cli import main
 sys.argv = ["ejnea", "feedforward", sys.argv[1], sys.argv[2], "-o", sys.argv[3]]
 try:
     main()

@@ -19,7 +19,7 @@ import yaml
 from click.testing import CliRunner
 
 import ejnea_cli
-from ejnea_cli.cli import main
+from ejnea_cli.app.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 ROBOTS = {"planar": ROOT / "robots" / "planar_2r.yaml", "lwr": ROOT / "robots" / "kuka_lwr.yaml"}
@@ -543,7 +543,7 @@ def test_failed_run_keeps_existing_output(tmp_path, monkeypatch, kind, how, name
         which, edit, field, fragment, pair = how
         robot, traj = write_pair(tmp_path, pair, which, edit)
     else:
-        import ejnea_cli.outputs as outputs
+        import ejnea_cli.app.pipeline as outputs      # where the writers are called
         robot, traj = write_pair(tmp_path, "planar")
         writer = "write_csv" if name.endswith(".csv") else "write_mcap"
         monkeypatch.setattr(outputs, writer, _failing_writer(how))
@@ -558,7 +558,7 @@ def test_failed_run_keeps_existing_output(tmp_path, monkeypatch, kind, how, name
 
 
 def test_write_failure_names_the_output_file(tmp_path, monkeypatch):
-    import ejnea_cli.outputs as outputs
+    import ejnea_cli.app.pipeline as outputs      # where the writers are called
     robot, traj = write_pair(tmp_path, "planar")
     out = tmp_path / "out.csv"
     monkeypatch.setattr(outputs, "write_csv",
@@ -740,7 +740,7 @@ def test_api_raises_spec_error_with_field(which, edit, field, fragment, pair):
 
 
 def test_api_mismatch_names_the_count_field():
-    from ejnea_cli.specs import check_pair
+    from ejnea_cli.core.nominal import check_pair
     robot = ejnea_cli.load_robot(example("robot", "planar"))
     traj = ejnea_cli.load_trajectory(example("traj", "lwr"))
     with pytest.raises(ejnea_cli.SpecError) as info:

@@ -15,9 +15,9 @@ import pytest
 from click.testing import CliRunner
 
 import ejnea_cli
-from ejnea_cli.batch import SUMMARY_COLUMNS, load_manifest, plan, run_batch
-from ejnea_cli.cli import main
-from ejnea_cli.specs import SpecError
+from ejnea_cli.app.batch import SUMMARY_COLUMNS, load_manifest, plan, run_batch
+from ejnea_cli.app.cli import main
+from ejnea_cli.io.specs import SpecError
 
 from conftest import ROOT
 

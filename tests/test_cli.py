@@ -12,8 +12,8 @@ from click.testing import CliRunner
 from mcap.reader import make_reader
 
 import ejnea_cli
-from ejnea_cli.cli import main
-from ejnea_cli.nominal import NAMES
+from ejnea_cli.app.cli import main
+from ejnea_cli.core.nominal import NAMES
 
 from conftest import LWR, LWR_TRAJ, PLANAR, PLANAR_TRAJ
 
@@ -147,8 +147,8 @@ def test_long_runs_are_computed_and_written_in_bounded_memory():
     (the 1-hour run of the README peaks at ~350 MB with the default chunks)."""
     import itertools
     import tracemalloc
-    from ejnea_cli.nominal import feedforward_chunks
-    from ejnea_cli.outputs import write_csv
+    from ejnea_cli.core.nominal import feedforward_chunks
+    from ejnea_cli.io.results import write_csv
 
     robot = ejnea_cli.load_robot(LWR)
     traj = ejnea_cli.load_trajectory({"unit": "deg", "duration": 30.0, "sample_time": 0.001,

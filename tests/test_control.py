@@ -7,10 +7,10 @@ import yaml
 from click.testing import CliRunner
 
 import ejnea_cli
-from ejnea_cli.cli import main
+from ejnea_cli.app.cli import main
 from ejnea_cli.control import (FeedbackLinearization, Gains, crba, hurwitz, initial_state, ldl,
                                ldl_solve, link_acc_jerk, plant_derivative, run)
-from ejnea_cli.engine import ejnea, ejnea2, elastic_torques
+from ejnea_cli.core.engine import ejnea, ejnea2, elastic_torques
 
 from conftest import LWR, LWR_TRAJ, PLANAR, PLANAR_TRAJ, random_motion, random_robot
 
@@ -159,7 +159,7 @@ def test_track_and_simulate_commands_write_their_columns(tmp_path):
     r = cli("simulate", PLANAR, PLANAR_TRAJ, "-o", out2)
     assert r.exit_code == 0, r.output
     assert "drift" in r.stdout
-    from ejnea_cli.outputs import read_result
+    from ejnea_cli.io.results import read_result
     t, series, meta = read_result(out2)
     assert meta["kind"] == "track" and meta["mode"] == "open loop"
     assert np.abs(series["e"]).max() < 1e-8

@@ -5,7 +5,7 @@ import yaml
 from click.testing import CliRunner
 
 import ejnea_cli
-from ejnea_cli.cli import main
+from ejnea_cli.app.cli import main
 
 from conftest import PLANAR, PLANAR_TRAJ
 

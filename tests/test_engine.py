@@ -10,10 +10,10 @@
 import numpy as np
 import pytest
 
-from ejnea_cli.engine import (ejnea, ejnea2, ejnea3, elastic_torques, motor_layer, rigid_torque,
+from ejnea_cli.core.engine import (ejnea, ejnea2, ejnea3, elastic_torques, motor_layer, rigid_torque,
                               tau_e_derivatives)
-from ejnea_cli.kernels import LANES, STRETCH
-from ejnea_cli.model import PRISMATIC, rot_x, rot_z
+from ejnea_cli.core.kernels import LANES, STRETCH
+from ejnea_cli.core.model import PRISMATIC, rot_x, rot_z
 
 from conftest import random_motion, random_robot, smooth_path
 
@@ -54,7 +54,7 @@ def dh_rnea(robot_rows, q, dq, ddq, gravity):
 
 
 def random_dh(rng, N, prismatic):
-    from ejnea_cli.model import REVOLUTE
+    from ejnea_cli.core.model import REVOLUTE
     from conftest import random_inertia
     types = [PRISMATIC if i in prismatic else REVOLUTE for i in range(N)]
     rows = (types, rng.uniform(-np.pi, np.pi, N), rng.uniform(-0.5, 0.5, N),
@@ -65,7 +65,7 @@ def random_dh(rng, N, prismatic):
 
 @pytest.mark.parametrize("N,prismatic", [(1, ()), (2, (1,)), (6, (0, 3)), (7, ())])
 def test_tau_e_matches_textbook_dh_rnea(rng, N, prismatic):
-    from ejnea_cli.model import from_dh
+    from ejnea_cli.core.model import from_dh
     rows = random_dh(rng, N, prismatic)
     g = rng.normal(size=3) * 5
     robot = from_dh("r", [f"j{i}" for i in range(N)], rows[0], *rows[1:5], rows[5], rows[6],
@@ -165,8 +165,9 @@ def test_single_sample_shapes(rng):
 def test_batches_split_over_threads_equal_the_serial_kernel(rng, monkeypatch):
     """A batch cut into parts at whole blocks, one thread each (here 3 parts, the last one
     with a partly filled block), gives the serial kernel's result, for tau_e and tau_d."""
-    import ejnea_cli.engine as engine
-    monkeypatch.setattr(engine, "CORES", 3)
+    import ejnea_cli.core.cores as cores
+    import ejnea_cli.core.engine as engine
+    monkeypatch.setattr(cores, "CORES", 3)
     robot = random_robot(rng, 5, (2,))
     qs = random_motion(rng, 5, 197)
     wrench = rng.normal(size=6)
@@ -175,7 +176,6 @@ def test_batches_split_over_threads_equal_the_serial_kernel(rng, monkeypatch):
     np.testing.assert_allclose(threaded, serial, rtol=0, atol=1e-14 * np.abs(serial).max())
     tau = ejnea(robot, *qs, tip_wrench=wrench)
     monkeypatch.setattr(engine, "PARALLEL_FROM", 1)
-    monkeypatch.setattr(engine, "COLD_PARALLEL_FROM", 1)
     np.testing.assert_allclose(ejnea(robot, *qs, tip_wrench=wrench), tau, rtol=0,
                                atol=1e-14 * np.abs(tau).max())
     one = np.array([ejnea(robot, *(x[t] for x in qs), tip_wrench=wrench) for t in (0, 96, 196)])

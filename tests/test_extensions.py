@@ -10,10 +10,10 @@ import yaml
 from click.testing import CliRunner
 
 import ejnea_cli
-from ejnea_cli.cli import main
+from ejnea_cli.app.cli import main
 from ejnea_cli.control import Gains, run
-from ejnea_cli.engine import elastic_torques, motor_layer, spring_torque
-from ejnea_cli.model import PRISMATIC, rot_x, rot_z
+from ejnea_cli.core.engine import elastic_torques, motor_layer, spring_torque
+from ejnea_cli.core.model import PRISMATIC, rot_x, rot_z
 
 from conftest import LWR, LWR_TRAJ, PLANAR, PLANAR_TRAJ, random_motion
 
@@ -31,7 +31,7 @@ RPR = {"name": "rpr", "gravity": [0.5, -1.0, -9.81], "joints": [
 
 def dh_tip_pose(spec, q):
     """Tip frame (DH frame N) in the base: product of standard DH transforms."""
-    from ejnea_cli.specs import parse_number, Node
+    from ejnea_cli.io.specs import parse_number, Node
     T = np.eye(4)
     for j, qi in zip(spec["joints"], q):
         dh = {k: parse_number(v, Node({}, "t"), k) for k, v in j["dh"].items()}

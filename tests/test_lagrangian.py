@@ -49,8 +49,8 @@ import sympy as sp
 from sympy.polys.domains import QQ
 from sympy.polys.rings import xring
 
-from ejnea_cli.engine import ejnea, elastic_torques, motor_layer, rigid_torque
-from ejnea_cli.model import from_dh
+from ejnea_cli.core.engine import ejnea, elastic_torques, motor_layer, rigid_torque
+from ejnea_cli.core.model import from_dh
 
 RTOL = 1e-9
 N_SAMPLES = 20

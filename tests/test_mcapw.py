@@ -15,8 +15,8 @@ from mcap.records import Chunk, Footer, MessageIndex
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from ejnea_cli import mcapw
-from ejnea_cli.mcapw import BulkWriter
+from ejnea_cli.io import mcapw
+from ejnea_cli.io.mcapw import BulkWriter
 
 CODECS = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "": CompressionType.NONE}
 MB = 1024 * 1024

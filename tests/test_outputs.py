@@ -7,12 +7,13 @@ import numpy as np
 import pytest
 
 import ejnea_cli
-from ejnea_cli import outputs
+from ejnea_cli.io import results as outputs
 from conftest import LWR, LWR_TRAJ, PLANAR, PLANAR_TRAJ
-from ejnea_cli.nominal import feedforward_chunks
-from ejnea_cli.outputs import (FEEDFORWARD, JOINT_STATE, JOINT_STATE_MSGDEF, JOINT_STATES_TOPIC,
-                               columns, joint_state_messages, message_schema, metadata,
-                               write_csv, write_mcap)
+from ejnea_cli.core.nominal import feedforward_chunks
+from ejnea_cli.core.registry import FEEDFORWARD, column_names as columns
+from ejnea_cli.io.results import (JOINT_STATE, JOINT_STATE_MSGDEF, JOINT_STATES_TOPIC,
+                                  joint_state_messages, message_schema, metadata, write_csv,
+                                  write_mcap)
 
 
 def reference_csv(chunks, N, names=FEEDFORWARD.names):

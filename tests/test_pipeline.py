@@ -9,9 +9,13 @@ import numpy as np
 import pytest
 
 import ejnea_cli
-from ejnea_cli import engine, outputs
-from ejnea_cli.nominal import computed_ahead, feedforward_chunks
-from ejnea_cli.outputs import FEEDFORWARD, format_rows, write_csv, write_result, written_behind
+from ejnea_cli.app import pipeline
+from ejnea_cli.app.pipeline import computed_ahead, write_result, written_behind
+from ejnea_cli.core import cores as engine
+from ejnea_cli.core.errors import OutputError
+from ejnea_cli.core.nominal import feedforward_chunks
+from ejnea_cli.core.registry import CHUNK, FEEDFORWARD
+from ejnea_cli.io.results import format_rows, write_csv
 
 from conftest import LWR, LWR_TRAJ
 
@@ -85,7 +89,7 @@ class _File:
 
 def test_written_behind_writes_the_same_bytes_in_order(rng):
     pieces = [rng.integers(0, 256, n, dtype=np.uint8) for n in
-              rng.choice([1, 17, 5000, 3 << 20, outputs._GATHER_BYTES], 60)]
+              rng.choice([1, 17, 5000, 3 << 20, pipeline._GATHER_BYTES], 60)]
     f = _File()
     with written_behind(f) as out:
         for k, p in enumerate(pieces):
@@ -106,8 +110,8 @@ def test_written_behind_raises_the_writing_error_and_stops():
     with pytest.raises(OSError, match="No space left"):
         with written_behind(f) as out:
             for _ in range(50):
-                out.write(bytes(outputs._GATHER_BYTES))
-    assert len(f.data) == outputs._GATHER_BYTES   # nothing after the failed write
+                out.write(bytes(pipeline._GATHER_BYTES))
+    assert len(f.data) == pipeline._GATHER_BYTES   # nothing after the failed write
     assert not _threads("ejnea-write")
 
 
@@ -186,19 +190,17 @@ def test_work_on_all_cores_keeps_to_the_core_limit(monkeypatch):
 def test_a_failed_write_stops_the_computing_at_once(tmp_path, monkeypatch):
     """When writing fails, the chunk computed ahead is dropped and its thread ends even
     while the error is still held (no wait for the garbage collector)."""
-    from ejnea_cli import batch, nominal
-
     robot = ejnea_cli.load_robot(LWR)
     traj = ejnea_cli.load_trajectory({"duration": 3, "sample_time": 0.0001,
                                       "start": [0] * 7, "goal": [1] * 7})
-    assert traj.num_samples > nominal.CHUNK
+    assert traj.num_samples > CHUNK
 
     def failing_csv(f, chunks, N, names):
         next(iter(chunks))
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(outputs, "write_csv", failing_csv)
-    with pytest.raises(outputs.OutputError, match="No space left") as failure:
-        batch.feedforward_to_file(robot, traj, tmp_path / "r.csv", "csv")
+    monkeypatch.setattr(pipeline, "write_csv", failing_csv)
+    with pytest.raises(OutputError, match="No space left") as failure:
+        pipeline.feedforward_to_file(robot, traj, tmp_path / "r.csv", "csv")
     assert failure.value is not None and not _threads("ejnea-ahead")
     assert list(tmp_path.iterdir()) == []

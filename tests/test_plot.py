@@ -14,8 +14,8 @@ from click.testing import CliRunner
 from matplotlib.colors import same_color
 
 import ejnea_cli
-from ejnea_cli import plot
-from ejnea_cli.cli import main
+from ejnea_cli.io import plot
+from ejnea_cli.app.cli import main
 
 from conftest import LWR, LWR_TRAJ, PLANAR, PLANAR_TRAJ
 
@@ -67,7 +67,7 @@ def lwr():
 @pytest.fixture(scope="module")
 def lwr_figs(lwr):
     robot, traj, res = lwr
-    series = {q: getattr(res, q) for q in plot.QUANTITIES}
+    series = {q: getattr(res, q) for q in plot.FEEDFORWARD_DRAWN}
     return plot.figures(res.t, series, plot.meta_for(robot, traj)), series
 
 
@@ -130,7 +130,7 @@ def test_figure_selection_and_bad_numbers(lwr_figs):
 def test_more_than_seven_joints_get_distinct_documented_styles():
     N, T = 20, 50
     rng = np.random.default_rng(3)
-    series = {q: rng.normal(size=(T, N)) for q in plot.QUANTITIES}
+    series = {q: rng.normal(size=(T, N)) for q in plot.FEEDFORWARD_DRAWN}
     names = [f"axis-{i}" for i in range(N)]
     figs = plot.figures(np.linspace(0, 1, T), series,
                         {"robot": "snake", "trajectory": "wiggle", "joint_names": names})
@@ -168,7 +168,7 @@ def test_prismatic_joint_goes_on_a_secondary_axis_in_metres():
     robot, traj = ejnea_cli.load_robot(spec), ejnea_cli.load_trajectory(traj_spec)
     assert robot.prismatic.tolist() == [False, True, False]
     res = ejnea_cli.feedforward(robot, traj)
-    series = {q: getattr(res, q) for q in plot.QUANTITIES}
+    series = {q: getattr(res, q) for q in plot.FEEDFORWARD_DRAWN}
     figs = plot.figures(res.t, series, plot.meta_for(robot, traj))
     for k, fig in enumerate(figs, start=1):
         left, right = fig.axes
@@ -190,7 +190,7 @@ def test_prismatic_joint_goes_on_a_secondary_axis_in_metres():
 
 
 def test_all_prismatic_uses_one_axis_in_metres():
-    series = {q: np.ones((3, 2)) for q in plot.QUANTITIES}
+    series = {q: np.ones((3, 2)) for q in plot.FEEDFORWARD_DRAWN}
     figs = plot.figures([0, 1, 2], series, {"joint_types": ["prismatic"] * 2})
     for k, fig in enumerate(figs, start=1):
         (ax,) = fig.axes
@@ -224,7 +224,7 @@ def test_collector_decimates_a_stream_like_decimate_indices():
     t = np.arange(total) * 1e-3
     data = np.arange(total * width, dtype=float).reshape(total, width)
     chunks = [SimpleNamespace(t=t[a:a + 7000], **{q: data[a:a + 7000] * (j + 1)
-                                                  for j, q in enumerate(plot.QUANTITIES)})
+                                                  for j, q in enumerate(plot.FEEDFORWARD_DRAWN)})
               for a in range(0, total, 7000)]
     col = plot.Collector(total, max_points=1000)
     assert list(col.watch(iter(chunks))) == chunks                  # passes chunks through
@@ -232,7 +232,7 @@ def test_collector_decimates_a_stream_like_decimate_indices():
     idx = plot.decimate_indices(total, 1000)
     assert len(idx) <= 1000 and idx[0] == 0 and idx[-1] == total - 1
     np.testing.assert_array_equal(tt, t[idx])
-    for j, q in enumerate(plot.QUANTITIES):
+    for j, q in enumerate(plot.FEEDFORWARD_DRAWN):
         np.testing.assert_array_equal(series[q], data[idx] * (j + 1))
     # short results are kept whole, and decimating again changes nothing
     assert len(plot.decimate_indices(401)) == 401
@@ -286,7 +286,7 @@ def test_plot_an_mcap_to_one_pdf_and_to_svgs(tmp_path, lwr):
     for k, fig in enumerate(figs, start=1):
         lines = joint_lines(fig)
         assert len(lines) == 7 and legend_labels(fig) == [f"j{i}" for i in range(1, 8)]
-        for line, want in zip(lines, expected({q: getattr(res, q) for q in plot.QUANTITIES},
+        for line, want in zip(lines, expected({q: getattr(res, q) for q in plot.FEEDFORWARD_DRAWN},
                                               k, robot.prismatic)):
             np.testing.assert_array_equal(line.get_ydata(), want)
         assert "kuka-lwr" in fig.axes[0].get_title()
@@ -388,7 +388,7 @@ BAD = {
     "t-first.csv": lambda p: p.write_text("t,x,y\n0,1,2\n"),
     "other-quantities.csv": lambda p: p.write_text("t,a_1,b_1\n0,1,2\n"),
     "header-only.csv": lambda p: p.write_text(",".join(
-        ["t"] + [f"{q}_1" for q in plot.QUANTITIES]) + "\n"),
+        ["t"] + [f"{q}_1" for q in plot.FEEDFORWARD_DRAWN]) + "\n"),
     "empty.csv": lambda p: p.write_text(""),
     "binary.csv": lambda p: p.write_bytes(PNG + bytes(range(256))),
     "robot.yaml": lambda p: p.write_bytes(PLANAR.read_bytes()),
@@ -460,7 +460,7 @@ def test_contradictory_or_bad_options_are_one_line_errors(tmp_path, args, fragme
 
 
 def test_matplotlib_is_not_imported_by_the_cli_at_start_up():
-    code = ("import sys; from click.testing import CliRunner; from ejnea_cli.cli import main; "
+    code = ("import sys; from click.testing import CliRunner; from ejnea_cli.app.cli import main; "
             "r = CliRunner().invoke(main, ['--help']); assert r.exit_code == 0; "
             "r = CliRunner().invoke(main, ['plot', '--help']); assert r.exit_code == 0; "
             "print('matplotlib' in sys.modules)")
@@ -473,7 +473,7 @@ def test_save_is_atomic_and_renders_before_writing(tmp_path, lwr_figs):
     written = plot.save(figs[:2], tmp_path / "d", "svg")
     assert [p.name for p in written] == ["fig1_positions.svg", "fig2_velocities.svg"]
     assert not list((tmp_path / "d").glob(".*"))
-    with pytest.raises(ejnea_cli.outputs.OutputError):
+    with pytest.raises(ejnea_cli.OutputError):
         plot.save(figs, tmp_path / "two.png")
     assert not (tmp_path / "two.png").exists()
 
@@ -526,13 +526,13 @@ def test_tracking_figure_table():
     assert [f.stem for f in plot.TRACK_FIGURES] == TRACK_STEMS
     assert plot.TRACK_ALL == (1, 2, 3, 4) and plot.ALL == (1, 2, 3, 4, 5)
     assert plot.select("track") == (1, 2, 3, 4) and plot.select("track", (4, 1, 4)) == (1, 4)
-    with pytest.raises(ejnea_cli.outputs.OutputError, match=r"^r\.csv: a tracking result "
+    with pytest.raises(ejnea_cli.OutputError, match=r"^r\.csv: a tracking result "
                        r"has figures 1-4 .*, not 5$"):
         plot.select("track", (5,), "r.csv")
     with pytest.raises(ValueError):
         plot.select("feedforward", (6,))
-    assert plot.kind_of({"kind": "track"}) == "track"
-    assert plot.kind_of({}, {"q_d": 0}) == "track" and plot.kind_of({}, {"q": 0}) == "feedforward"
+    assert plot.kind_of({"kind": "track"}).name == "track"
+    assert plot.kind_of({}, {"q_d": 0}).name == "track" and plot.kind_of({}, {"q": 0}).name == "feedforward"
 
 
 @pytest.mark.parametrize("which", ["csv", "mcap"])
@@ -627,7 +627,7 @@ def test_log_floor_rules():
     assert plot.log_floor([[0.0, 1e-3], [2.0, 0.5]]) == 1e-3       # smallest positive
     assert plot.log_floor([1e-40, 1.0]) == 1e-16                   # at least 1e-16 x largest
     assert plot.log_floor([-3e-5, 2.0]) == 3e-5                    # magnitudes
-    series = {q: np.zeros((4, 2)) for q in plot.TRACK_QUANTITIES}
+    series = {q: np.zeros((4, 2)) for q in plot.TRACK_DRAWN}
     fig = plot.figures(np.arange(4.0), series, {"kind": "track"}, (2,))[0]
     (ax,) = fig.axes
     assert ax.get_yscale() == "log"
@@ -641,7 +641,7 @@ def test_tracking_with_a_prismatic_joint_uses_two_axes_with_their_own_floors():
     spec, traj_spec = rpr_spec()
     robot, traj = ejnea_cli.load_robot(spec), ejnea_cli.load_trajectory(traj_spec)
     res = simulate_run(robot, traj, Gains.from_poles(20.0, robot.N), 0.01, max_step=5e-4)
-    series = {q: getattr(res, q) for q in plot.TRACK_QUANTITIES}
+    series = {q: getattr(res, q) for q in plot.TRACK_DRAWN}
     series["e"] = series["e"].copy()
     series["e"][0] = 0.0                                  # zeros on both axes
     meta = plot.meta_for(robot, traj, "track", "closed loop")
@@ -729,5 +729,5 @@ def test_figure_out_of_range_for_a_tracking_result_is_one_line(tracked, tmp_path
 def test_incomplete_tracking_result_names_what_is_missing(tmp_path):
     bad = tmp_path / "partial.csv"
     bad.write_text("t,q_d_1,q_1,e_1\n0,1,1,0\n")
-    with pytest.raises(ejnea_cli.outputs.OutputError, match="a tracking result without tau"):
+    with pytest.raises(ejnea_cli.OutputError, match="a tracking result without tau"):
         plot.load(bad)

@@ -1,11 +1,11 @@
-"""The compiled float formatter (textfmt) against Python's float() and repr()."""
+"""The compiled float formatter (io.kernels) against Python's float() and repr()."""
 import json
 
 import numpy as np
 import pytest
 
-from ejnea_cli import outputs, textfmt
-from ejnea_cli.outputs import format_bytes, format_float, format_rows
+from ejnea_cli.io import kernels as textfmt, results as outputs
+from ejnea_cli.io.results import format_bytes, format_float, format_rows
 
 BOUNDARY = [0.0, -0.0, 5e-324, 2.2250738585072014e-308, 2.225073858507201e-308,
             1.7976931348623157e+308, 1e-4, 1e-5, 9.999999999999999e-05, 1e15, 1e16,

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from ejnea_cli.specs import load_robot, load_trajectory
+from ejnea_cli.io.specs import load_robot, load_trajectory
 
 from conftest import LWR, LWR_TRAJ, PLANAR, PLANAR_TRAJ
 

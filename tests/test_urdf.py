@@ -24,11 +24,11 @@ import yaml
 from click.testing import CliRunner
 
 import ejnea_cli as ej
-from ejnea_cli.cli import main
-from ejnea_cli.engine import ejnea2, elastic_torques
-from ejnea_cli.model import PRISMATIC
-from ejnea_cli.specs import SpecError
-from ejnea_cli.urdf import axis_rotation, rpy_matrix
+from ejnea_cli.app.cli import main
+from ejnea_cli.core.engine import ejnea2, elastic_torques
+from ejnea_cli.core.model import PRISMATIC
+from ejnea_cli.io.specs import SpecError
+from ejnea_cli.io.urdf import axis_rotation, rpy_matrix
 
 from conftest import LWR, LWR_TRAJ, ROOT, random_inertia, smooth_path
 
@@ -416,7 +416,7 @@ def test_mcap_metadata_and_plot_legends_use_urdf_joint_names(tmp_path):
     result = CliRunner().invoke(main, ["feedforward", str(PANDA_SPEC), str(_panda_traj(tmp_path)),
                                        "-o", str(out)])
     assert result.exit_code == 0, result.output
-    from ejnea_cli.outputs import read_result
+    from ejnea_cli.io.results import read_result
     t, series, meta = read_result(out)
     assert tuple(meta["joint_names"]) == PANDA_JOINTS
     assert meta["robot"] == "panda-elastic" and series["tau"].shape == (len(t), 7)

@@ -20,18 +20,21 @@ import os
 import signal
 import threading
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from contextlib import closing, contextmanager
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
-from .specs import Node, SpecError, read_yaml
+from ..core.cores import CORES, set_cores
+from ..core.errors import OutputError, SpecError
+from ..core.registry import CONNECT_TIMEOUT, RESULT_FORMATS
+from ..io.results import atomic_file
+from ..io.specs import Node, load_robot, load_trajectory, read_yaml
+from .pipeline import Stopped, feedforward_to_file
 
 MANIFEST_FIELDS = ("output_dir", "format", "jobs")
 JOB_FIELDS = ("robot", "trajectory")
-FORMATS = ("csv", "mcap")
 SUMMARY_COLUMNS = ("job", "robot", "trajectory", "status", "error", "samples",
                    "max_phi_deg", "peak_tau", "max_diff_pct", "output")
-CONNECT_TIMEOUT = 10.0      # s, to reach a Dask scheduler
 
 
 @dataclass(frozen=True)
@@ -98,8 +101,8 @@ def load_manifest(path, plot=False) -> Batch:
     top = Node(data, source)
     top.check_keys(MANIFEST_FIELDS, required=("output_dir", "jobs"))
     fmt = data.get("format", "csv")
-    if not isinstance(fmt, str) or fmt.lower() not in FORMATS:
-        raise top.error("format", f"unknown format {fmt!r} (valid: csv, mcap)")
+    if not isinstance(fmt, str) or fmt.lower() not in RESULT_FORMATS:
+        raise top.error("format", f"unknown format {fmt!r} (valid: {', '.join(RESULT_FORMATS)})")
     fmt = fmt.lower()
     raw_dir = top.string("output_dir")
     out_dir = Path(raw_dir)
@@ -147,10 +150,6 @@ _SPECS = {}
 _STOP = False           # set by SIGINT in a pool worker
 
 
-class _Stopped(Exception):
-    pass
-
-
 def _stamp(path):
     st = os.stat(path)
     return st.st_mtime_ns, st.st_size
@@ -180,45 +179,8 @@ def _cached(loader, path):
     return spec
 
 
-def _stoppable(chunks):
-    for part in chunks:
-        if _STOP:
-            raise _Stopped
-        yield part
-    if _STOP:
-        raise _Stopped
-
-
-def feedforward_to_file(robot, traj, output, fmt, attachments=(), plot_dir=None):
-    """What `ejnea feedforward ROBOT TRAJ -o OUTPUT [--plot PLOT_DIR]` does: compute the
-    feedforward of `robot` along `traj`, write it atomically to `output` (the same bytes)
-    and, if asked, draw the figures into `plot_dir`; returns the run's Summary."""
-    from .nominal import CHUNK, Summary, computed_ahead, feedforward_chunks
-    from .outputs import write_result
-    from .specs import check_pair
-
-    check_pair(robot, traj)
-    summary = Summary(robot)
-    chunks = feedforward_chunks(robot, traj)
-    if traj.num_samples > CHUNK:            # several chunks: compute the next meanwhile
-        chunks = computed_ahead(chunks)
-    with closing(chunks):                   # a failed write stops the computing at once
-        watched = summary.watch(chunks)
-        if plot_dir is not None:
-            from . import plot as plotting
-            plotting.target(plot_dir)           # a bad plot target fails before computing
-            collected = plotting.Collector(traj.num_samples)
-            watched = collected.watch(watched)
-        write_result(output, fmt, _stoppable(watched), robot, traj, attachments)
-    if plot_dir is not None:
-        t, series = collected.result()
-        summary.figures = plotting.save(plotting.figures(t, series, plotting.meta_for(robot, traj)),
-                                        plot_dir)
-    return summary
-
-
 def _figure_names():
-    from . import plot as plotting
+    from ..io import plot as plotting       # matplotlib loads only when figures are asked for
     return [f"{spec.stem}.png" for spec in plotting.FIGURES]
 
 
@@ -228,9 +190,6 @@ def _sig(x) -> float:
 
 def run_job(job: Job) -> JobResult:
     """Run one job; every error becomes a failed result (never raises)."""
-    from .outputs import OutputError
-    from .specs import load_robot, load_trajectory
-
     res = JobResult(job.name, job.robot, job.trajectory, "failed")
     if _STOP:
         res.status = "interrupted"
@@ -240,8 +199,9 @@ def run_job(job: Job) -> JobResult:
         traj = _cached(load_trajectory, job.trajectory)
         with _engine_threads(job.threads):
             s = feedforward_to_file(robot, traj, job.output, job.fmt,
-                                    (job.robot, job.trajectory), job.plot_dir)
-    except _Stopped:
+                                    (job.robot, job.trajectory), job.plot_dir,
+                                    stop=lambda: _STOP)
+    except Stopped:
         res.status = "interrupted"
         return res
     except FileNotFoundError as e:
@@ -268,7 +228,6 @@ def _engine_threads(n):
     if n is None:
         yield
         return
-    from .engine import set_cores
     old = set_cores(n)
     try:
         yield
@@ -290,7 +249,6 @@ def _worker_init(threads=1):
     signal.signal(signal.SIGINT, _on_sigint)
     if hasattr(signal, "pthread_sigmask"):
         signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
-    from .engine import set_cores
     set_cores(threads)
 
 
@@ -332,10 +290,7 @@ class _SigintDeferred:
 
 def default_workers() -> int:
     """The cores this process may use."""
-    try:
-        return len(os.sched_getaffinity(0)) or 1
-    except (AttributeError, OSError):
-        return os.cpu_count() or 1
+    return CORES
 
 
 def is_done(job: Job) -> bool:
@@ -469,8 +424,6 @@ def _executor(workers, scheduler, njobs, connect_timeout=CONNECT_TIMEOUT):
 
 def write_summary(path, results):
     """summary.csv: one row per job (written atomically)."""
-    from .outputs import atomic_file
-
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=SUMMARY_COLUMNS, lineterminator="\n")
     w.writeheader()

@@ -31,7 +31,7 @@ from mcap.records import (Attachment, AttachmentIndex, Channel, ChunkIndex, Data
                           Header, Metadata, MetadataIndex, Schema, Statistics, SummaryOffset)
 from mcap.writer import LIBRARY_IDENTIFIER, MCAP0_MAGIC
 
-from .aot import kernel
+from .compiled import scatter_records
 
 # Message record (opcode 0x05): u8 opcode, u64 record length, u16 channel_id, u32 sequence,
 # u64 log_time, u64 publish_time, then the payload up to the end of the record.
@@ -386,8 +386,7 @@ def _message_records(msgs, a, b):
     header["log_time"] = msgs.log_times[a:b]
     header["publish_time"] = msgs.publish_times[a:b]
     records = np.empty(starts[-1], np.uint8)
-    scatter = kernel("textfmt", "scatter_records")
-    scatter(records, starts, header.view(np.uint8).reshape(b - a, -1), msgs.buf,
+    scatter_records(records, starts, header.view(np.uint8).reshape(b - a, -1), msgs.buf,
             msgs.starts[a:b], msgs.ends[a:b])
     return records, starts
 

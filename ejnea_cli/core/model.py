@@ -25,6 +25,7 @@ Glossary (the seed's symbols, Sec. III):
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -32,14 +33,70 @@ REVOLUTE, PRISMATIC = 0, 1
 DEFAULT_GRAVITY = (0.0, 0.0, -9.81)
 
 
+class Model(NamedTuple):
+    """The constants of a robot as the compiled kernels take them, whole: one field
+    order, every field a read-only C-contiguous array.  Built once per Robot
+    (`Robot.model`)."""
+    jtype: np.ndarray      # (N,) int64, REVOLUTE | PRISMATIC
+    R_tree: np.ndarray     # (N, 3, 3) rotation of joint frame i in body i-1
+    p_tree: np.ndarray     # (N, 3) origin of joint frame i in body i-1
+    mass: np.ndarray       # (N,) m_i
+    com: np.ndarray        # (N, 3) p_ci, in joint frame i
+    inertia: np.ndarray    # (N, 3, 3) I_i about the CoM, in joint frame i
+    gravity: np.ndarray    # (3,) g in the base frame
+    B: np.ndarray          # (N,) drive inertia
+    K: np.ndarray          # (N,) stiffness (k1 of a nonlinear spring)
+    F: np.ndarray          # (N,) motor viscous friction
+    spring: np.ndarray     # (N, M) k3, k5, ... of a nonlinear spring (M may be 0)
+
+
+# ---- rotations -------------------------------------------------------------------------
+
 def rot_x(a: float) -> np.ndarray:
     c, s = np.cos(a), np.sin(a)
     return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
 
 
+def rot_y(a: float) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
 def rot_z(a: float) -> np.ndarray:
     c, s = np.cos(a), np.sin(a)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def rpy_matrix(r, p, y) -> np.ndarray:
+    """URDF rpy: Rz(yaw) Ry(pitch) Rx(roll) (fixed axes x, y, z)."""
+    return rot_z(y) @ rot_y(p) @ rot_x(r)
+
+
+def axis_rotation(a) -> np.ndarray:
+    """A rotation R with R z = a (a unit): the shortest turn from z (from -z for a
+    downward axis, then a half turn about x); exact when a is a coordinate axis."""
+    a = np.asarray(a, float)
+    flip = a[2] < 0.0
+    x, y, z = -a if flip else a
+    S = np.array([[0.0, 0.0, x], [0.0, 0.0, y], [-x, -y, 0.0]])   # [v]x, v = z cross a
+    R = np.eye(3) + S + (S @ S) / (1.0 + z)
+    return R @ np.diag([1.0, -1.0, -1.0]) if flip else R
+
+
+def inertia_problem(I, semidefinite=False):
+    """Why a central inertia is not that of a rigid body (None if it is): it must be
+    positive definite (semidefinite: a point mass or a rod allowed) and its principal
+    moments must satisfy the triangle inequality."""
+    lam = np.linalg.eigvalsh(I)
+    tol = 1e-9 * max(abs(lam).max(), 1e-300)
+    moments = ", ".join(f"{x:.6g}" for x in lam)
+    if semidefinite and lam[0] < -tol:
+        return f"has a negative principal moment ({moments})"
+    if not semidefinite and lam[0] <= tol:
+        return f"not positive definite (principal moments {moments})"
+    if lam[0] + lam[1] < lam[2] - tol:
+        return f"principal moments {moments} break the triangle inequality (I1 + I2 >= I3)"
+    return None
 
 
 @dataclass(frozen=True, eq=False)
@@ -62,6 +119,7 @@ class Robot:
     R_tip: np.ndarray = field(default_factory=lambda: np.eye(3))   # tip frame in joint frame N
     p_tip: np.ndarray = field(default_factory=lambda: np.zeros(3))
     source: dict = field(default_factory=dict)  # provenance (file names), not used by algorithms
+    model: Model = field(init=False, repr=False)  # the constants as the kernels take them
 
     def __post_init__(self):
         n = len(self.joint_names)
@@ -75,6 +133,8 @@ class Robot:
             a.setflags(write=False)
             object.__setattr__(self, name, a)
         object.__setattr__(self, "joint_names", tuple(self.joint_names))
+        object.__setattr__(self, "model", Model(jtype=self.joint_type, **{
+            f: getattr(self, f) for f in Model._fields[1:]}))
 
     @property
     def N(self) -> int:
@@ -86,7 +146,7 @@ class Robot:
 
     def replace(self, **changes) -> "Robot":
         """A copy with some constants changed (e.g. K for a stiffness study)."""
-        fields = {k: getattr(self, k) for k in self.__dataclass_fields__}
+        fields = {k: getattr(self, k) for k, f in self.__dataclass_fields__.items() if f.init}
         fields.update(changes)
         return Robot(**fields)
 

@@ -8,57 +8,31 @@ from __future__ import annotations
 
 import json
 import os
-import queue
+import struct
 import tempfile
-import threading
 from contextlib import contextmanager
-from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
 
 import numpy as np
+from mcap.reader import make_reader
 
-from . import __version__
-from .aot import jit, kernel, numba_loaded
-from .engine import cores, on_all_cores
-from .errors import OutputError
-from .nominal import QUANTITIES
-
-FORMATS = ("csv", "mcap")
-
-
-@dataclass(frozen=True)
-class Layout:
-    """What a result file holds: its MCAP topic and schema, and its quantities
-    (name, description, revolute unit, prismatic unit), each N columns."""
-    kind: str
-    topic: str
-    schema_name: str
-    quantities: tuple
-
-    @property
-    def names(self):
-        return tuple(q[0] for q in self.quantities)
-
-
-FEEDFORWARD = Layout("feedforward", "/ejnea/feedforward", "ejnea.Feedforward", QUANTITIES)
-
-
-def tracking_layout():
-    from .control import TRACK_QUANTITIES
-    return Layout("track", "/ejnea/track", "ejnea.Track", TRACK_QUANTITIES)
-
+from ..core.cores import cores, on_all_cores
+from ..core.errors import OutputError
+from ..core.registry import FEEDFORWARD, RESULT_FORMATS, TRACK, VERSION, column_names, kind_of
+from .compiled import format_kernel
+from .mcapw import BulkWriter
 
 
 def output_format(path, fmt=None) -> str:
     """The format from --format or from the file's extension."""
     if fmt:
         fmt = fmt.lower()
-        if fmt not in FORMATS:
-            raise OutputError(f"{path}: unknown format {fmt!r} (valid: csv, mcap)")
+        if fmt not in RESULT_FORMATS:
+            raise OutputError(f"{path}: unknown format {fmt!r} (valid: {', '.join(RESULT_FORMATS)})")
         return fmt
     ext = Path(path).suffix.lower().lstrip(".")
-    if ext not in FORMATS:
+    if ext not in RESULT_FORMATS:
         raise OutputError(f"{path}: cannot tell the format from the extension "
                           f"'{Path(path).suffix}' (use .csv or .mcap, or --format)")
     return ext
@@ -89,93 +63,6 @@ def atomic_file(path):
         raise
 
 
-_BEHIND_ITEMS = 8         # pieces of data waiting for the writing thread, at most
-_GATHER_BYTES = 1 << 20
-
-
-class _WriteBehind:
-    """A binary file written by a thread of its own: `write` queues the data and returns
-    (while at most _BEHIND_ITEMS pieces wait), so the caller formats and compresses the
-    next data while the system copies this one.  Small writes are gathered into pieces of
-    _GATHER_BYTES; the thread starts with the first piece (a small file is written at
-    `finish`, by the caller).  The data passed must not change afterwards.  An error of
-    the thread is raised by the next `write` or by `finish`."""
-
-    def __init__(self, f):
-        self._f, self._pos, self._small = f, f.tell(), bytearray()
-        self._queue, self._error, self._thread = queue.Queue(maxsize=_BEHIND_ITEMS), None, None
-
-    def _run(self):
-        while (data := self._queue.get()) is not None:
-            if self._error is None:
-                try:
-                    self._f.write(data)
-                except BaseException as e:    # raised in the writing thread instead
-                    self._error = e
-
-    def _put(self, data):
-        if self._thread is None:
-            thread = threading.Thread(target=self._run, name="ejnea-write", daemon=True)
-            thread.start()
-            self._thread = thread
-        self._queue.put(data)
-
-    def _check(self):
-        if self._error is not None:
-            raise self._error
-
-    def write(self, data) -> int:
-        self._check()
-        n = memoryview(data).nbytes
-        self._pos += n
-        if n < _GATHER_BYTES:
-            self._small += data
-            if len(self._small) < _GATHER_BYTES:
-                return n
-            data, self._small = self._small, bytearray()
-        elif self._small:
-            self._put(self._small)
-            self._small = bytearray()
-        self._put(data)
-        return n
-
-    def tell(self) -> int:
-        return self._pos
-
-    def finish(self, ok=True):
-        """Write what waits (ok) or drop it, and end the thread (also when interrupted
-        meanwhile); raise its error (ok)."""
-        if self._thread is None:
-            if ok and self._small:
-                self._f.write(self._small)
-            return
-        complete = False
-        try:
-            if ok and self._small:
-                self._queue.put(self._small)
-            complete = ok
-        finally:
-            if not complete:
-                self._error = self._error or OSError("abandoned")   # the thread skips the rest
-            self._queue.put(None)
-            self._thread.join()
-        if complete:
-            self._check()
-
-
-@contextmanager
-def written_behind(f):
-    """`f` (a binary file) as a _WriteBehind for the block; everything is written when
-    the block completes, nothing more after an error."""
-    behind = _WriteBehind(f)
-    complete = False
-    try:
-        yield behind
-        complete = True
-    finally:
-        behind.finish(ok=complete)
-
-
 def _read_umask():
     mask = os.umask(0)
     os.umask(mask)
@@ -185,14 +72,9 @@ def _read_umask():
 _UMASK = _read_umask()   # once, at import: os.umask is process-wide (threads)
 
 
-def columns(N: int, names):
-    return ["t"] + [f"{q}_{i}" for q in names for i in range(1, N + 1)]
-
-
-def units(robot, layout=FEEDFORWARD):
+def units(robot, kind=FEEDFORWARD):
     """Unit of every quantity per joint, e.g. {'q': ['rad', ..., 'm'], ...}."""
-    pr = robot.prismatic
-    return {q: [pu if p else ru for p in pr] for q, _, ru, pu in layout.quantities}
+    return {q.name: [q.unit_of(p) for p in robot.prismatic] for q in kind.quantities}
 
 
 # ---- numbers as text: repr's digits, formatted in compiled code (`textfmt`) -----------
@@ -213,14 +95,14 @@ def _piece_arrays(pieces, C):
     return np.frombuffer(b"".join(pieces), np.uint8).copy(), starts
 
 
-def _format_call(run, bits, piece_bytes, starts, slot):
+def _format_call(bits, piece_bytes, starts, slot):
     """One compiled call: (buf, ends) for the rows of `bits`.  The buffer comes from
     numpy, which backs large ones with huge pages (far fewer page faults); it has the
     largest possible size and only its front, returned, is touched."""
     T = bits.shape[0]
     buf = np.empty(T * slot, np.uint8)
     ends = np.empty(T, np.int64)
-    run(bits, piece_bytes, starts, buf, ends)
+    format_kernel(bits, piece_bytes, starts, buf, ends)
     return buf[:ends[-1] if T else 0], ends
 
 
@@ -228,8 +110,7 @@ def _text_parts(table, pieces, rows_at_once=None):
     """The rows of a (T, C) float table as text, (buf, ends) for consecutive parts of
     them (see `format_rows`): rows_at_once rows (at most, and by default, as many as
     _CALL_BYTES of cells allow) are cut into one part per core, of at most _BLOCK_BYTES
-    of cells each, and formatted at once; without numba loaded, by the ahead-of-time
-    build on this thread."""
+    of cells each, and formatted at once."""
     table = np.asarray(table, dtype=np.float64)
     if table.ndim != 2:
         raise ValueError(f"table must be 2-D (T, C), got shape {table.shape}")
@@ -239,13 +120,12 @@ def _text_parts(table, pieces, rows_at_once=None):
     slot = MAX_VALUE_CHARS * C + int(starts[-1])
     most = max(1, _CALL_BYTES // max(slot, 1))
     rows_at_once = min(rows_at_once or most, most)
-    n = cores() if numba_loaded() else 1
-    run = jit("textfmt").format_kernel if n > 1 else kernel("textfmt", "format_kernel")
+    n = cores()
     for lo in range(0, T, rows_at_once):
         rows = min(rows_at_once, T - lo)
         parts = max(min(n, rows), -(-rows * slot // _BLOCK_BYTES))
         cuts = [lo + rows * k // parts for k in range(parts + 1)]
-        yield from on_all_cores([partial(_format_call, run, bits[a:b], piece_bytes, starts, slot)
+        yield from on_all_cores([partial(_format_call, bits[a:b], piece_bytes, starts, slot)
                                  for a, b in zip(cuts, cuts[1:])])
 
 
@@ -253,7 +133,7 @@ def format_rows(table, pieces) -> tuple[np.ndarray, np.ndarray]:
     """Format a (T, C) float table as text rows, in compiled code over all cores.
 
     Row r is pieces[0] + fmt(table[r, 0]) + pieces[1] + ... + fmt(table[r, C-1]) + pieces[C],
-    fmt giving repr's text (see `textfmt`).  `pieces` is a sequence of C+1
+    fmt giving repr's text (see `kernels`).  `pieces` is a sequence of C+1
     bytes (str is encoded as UTF-8).  Returns (buf, ends): buf a 1-D uint8 array with all
     rows back to back, ends (T,) int64 with row r = buf[ends[r-1]:ends[r]] and
     ends[-1] == len(buf).
@@ -282,7 +162,7 @@ def format_float(x) -> str:
 def write_csv(f, chunks, N: int, names=FEEDFORWARD.names):
     """One header row, t first; every number as Python's repr writes it (the shortest text
     that reads back as the same double), formatted in compiled code."""
-    f.write((",".join(columns(N, names)) + "\n").encode())
+    f.write((",".join(column_names(N, names)) + "\n").encode())
     pieces = [b""] + [b","] * (len(names) * N) + [b"\n"]
     for part in chunks:
         for buf, _ in _text_parts(part.table(), pieces, _ROWS):
@@ -291,26 +171,27 @@ def write_csv(f, chunks, N: int, names=FEEDFORWARD.names):
 
 # ---- MCAP ------------------------------------------------------------------------------
 
-def message_schema(robot, layout=FEEDFORWARD) -> dict:
+def message_schema(robot, kind=FEEDFORWARD) -> dict:
     N = robot.N
-    u = units(robot, layout)
+    u = units(robot, kind)
     props = {"t": {"type": "number", "description": "time, s"}}
-    for q, desc, _, _ in layout.quantities:
-        props[q] = {"type": "array", "items": {"type": "number"}, "minItems": N, "maxItems": N,
-                    "description": f"{desc}; per joint, units {', '.join(u[q])}"}
-    return {"title": layout.schema_name, "type": "object", "properties": props,
+    for q in kind.quantities:
+        props[q.name] = {"type": "array", "items": {"type": "number"}, "minItems": N,
+                         "maxItems": N,
+                         "description": f"{q.description}; per joint, units {', '.join(u[q.name])}"}
+    return {"title": kind.schema_name, "type": "object", "properties": props,
             "required": list(props)}
 
 
-def metadata(robot, traj, layout=FEEDFORWARD, extra=None) -> dict:
-    meta = {"version": __version__, "kind": layout.kind, "robot": robot.name,
+def metadata(robot, traj, kind=FEEDFORWARD, extra=None) -> dict:
+    meta = {"version": VERSION, "kind": kind.name, "robot": robot.name,
             "trajectory": traj.name,
             # file names only: the same inputs give the same bytes from any directory
             "robot_file": Path(str(robot.source.get("file", ""))).name,
             "trajectory_file": Path(str(traj.source.get("file", ""))).name,
             "joint_names": json.dumps(list(robot.joint_names)),
             "joint_types": json.dumps(["prismatic" if p else "revolute" for p in robot.prismatic]),
-            "units": json.dumps(units(robot, layout)),
+            "units": json.dumps(units(robot, kind)),
             "samples": str(traj.num_samples), "sample_time": repr(traj.sample_time)}
     meta.update({k: str(v) for k, v in (extra or {}).items()})
     return meta
@@ -335,8 +216,6 @@ def joint_state_messages(names, t, position, velocity, effort):
     int32 sec, uint32 nanosec, string frame_id "", uint32 count + each name as uint32
     length + bytes + NUL (aligned to 4), then position, velocity, effort: uint32 count,
     padding to 8, float64 x N."""
-    import struct
-
     N = len(names)
     body = bytearray(8) + struct.pack("<I", 1) + b"\0"        # stamp, frame_id ""
 
@@ -383,24 +262,22 @@ def json_pieces(N: int, names):
     return pieces + [b"]}"]
 
 
-def write_mcap(f, chunks, robot, traj, attachments=(), layout=FEEDFORWARD, extra=None):
+def write_mcap(f, chunks, robot, traj, attachments=(), kind=FEEDFORWARD, extra=None):
     """One JSON message per sample on the layout's topic, with a jsonschema schema,
     log_time = publish_time = t in ns; metadata 'ejnea'; the input files attached.
     Messages go to the file in bulk: text formatted in compiled code, records and chunks
     built with arrays (`mcapw`, the same bytes as mcap's own Writer)."""
-    from .mcapw import BulkWriter
-
     N = robot.N
     w = BulkWriter(f, zstd_level=ZSTD_LEVEL, zstd_params=ZSTD_PARAMS, threads=cores())
-    w.start(profile="", library=f"ejnea {__version__}")
-    schema = w.register_schema(layout.schema_name, "jsonschema",
-                               json.dumps(message_schema(robot, layout)).encode())
-    channel = w.register_channel(layout.topic, "json", schema)
+    w.start(profile="", library=f"ejnea {VERSION}")
+    schema = w.register_schema(kind.schema_name, "jsonschema",
+                               json.dumps(message_schema(robot, kind)).encode())
+    channel = w.register_channel(kind.topic, "json", schema)
     joint_states = None
-    if layout is FEEDFORWARD:
+    if kind is FEEDFORWARD:
         js_schema = w.register_schema(JOINT_STATE, "ros2msg", JOINT_STATE_MSGDEF.encode())
         joint_states = w.register_channel(JOINT_STATES_TOPIC, "cdr", js_schema)
-    pieces = json_pieces(N, layout.names)
+    pieces = json_pieces(N, kind.names)
     seq = 0
     for part in chunks:
         T = len(part.t)
@@ -417,7 +294,7 @@ def write_mcap(f, chunks, robot, traj, attachments=(), layout=FEEDFORWARD, extra
             w.add_messages(channel, ns[lo:hi], ns[lo:hi], seqs[lo:hi], buf, ends)
             lo = hi
         seq += T
-    w.add_metadata("ejnea", metadata(robot, traj, layout, extra))
+    w.add_metadata("ejnea", metadata(robot, traj, kind, extra))
     urdf = robot.source.get("urdf")
     for path in list(attachments) + ([urdf] if urdf else []):
         if isinstance(path, (str, os.PathLike)):
@@ -427,15 +304,6 @@ def write_mcap(f, chunks, robot, traj, attachments=(), layout=FEEDFORWARD, extra
             w.add_attachment(create_time=stamp, log_time=stamp, name=p.name, media_type=kind,
                              data=p.read_bytes())
     w.finish()
-
-
-def write_result(path, fmt, chunks, robot, traj, attachments=(), layout=FEEDFORWARD, extra=None):
-    """Write a result (feedforward or tracking) atomically as CSV or MCAP."""
-    with atomic_file(path) as file, written_behind(file) as f:
-        if fmt == "csv":
-            write_csv(f, chunks, robot.N, layout.names)
-        else:
-            write_mcap(f, chunks, robot, traj, attachments, layout, extra)
 
 
 # ---- reading back ----------------------------------------------------------------------
@@ -467,20 +335,18 @@ def _read_csv(path):
             raise OutputError(f"{path}: not an ejnea result file (column '{name}')")
         groups.setdefault(q, []).append(i)
     series = {q: data[:, idx] for q, idx in groups.items()}
-    kind = "track" if "q_d" in series else "feedforward"
+    kind = kind_of(None, series).name
     return data[:, 0], series, {"kind": kind, "robot": "", "trajectory": "", "file": str(path)}
 
 
 def _read_mcap(path):
-    from mcap.reader import make_reader
-
     with open(path, "rb") as f:
         reader = make_reader(f)
         meta = {}
         for m in reader.iter_metadata():
             if m.name == "ejnea":
                 meta = dict(m.metadata)
-        topics = [FEEDFORWARD.topic, "/ejnea/track"]
+        topics = [FEEDFORWARD.topic, TRACK.topic]
         rows = [json.loads(msg.data) for _, _, msg in reader.iter_messages(topics=topics)]
     if not rows:
         raise OutputError(f"{path}: not an ejnea result file (no messages on {' or '.join(topics)})")

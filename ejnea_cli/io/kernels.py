@@ -1,8 +1,8 @@
-"""Compiled text formatting of float64 tables: shortest round-trip digits in repr layout,
-and the byte copies of MCAP message records.
+"""The compiled kernels of the io layer: float64 tables as text (the shortest round-trip
+digits in repr's layout), and the byte copies of MCAP message records.
 
-These are kernels (numba, and compiled ahead of time too, see `aot`); their Python API is
-`outputs.format_rows`, which writes each row of a (T, C) table as pieces[0] v0 pieces[1]
+numba compiles them (ahead of time too, see `ejnea_cli.aot`; `compiled` hands them
+out).  Their Python API is `results.format_rows`, which writes each row of a (T, C) table as pieces[0] v0 pieces[1]
 ... v(C-1) pieces[C], every value as Python's repr would.
 
 Digits: Schubfach (R. Giulietti, "The Schubfach way to render doubles", 2020), following

@@ -1,4 +1,7 @@
-"""The `ejnea` command line.  Bad input gives one line `error: ...` and a non-zero exit."""
+"""The `ejnea` command line.  Bad input gives one line `error: ...` and a non-zero exit.
+
+Only plotting is imported when it is used (it loads matplotlib, a third of a second), so
+`ejnea --help` and a feedforward without figures start fast."""
 from __future__ import annotations
 
 import functools
@@ -7,9 +10,18 @@ import os
 import sys
 
 import click
+import numpy as np
 
-from . import __version__
-from .errors import OutputError, SpecError
+from ..core.control import Gains, run
+from ..core.errors import OutputError, SpecError
+from ..core.model import Robot
+from ..core.nominal import check_pair
+from ..core.registry import (CONNECT_TIMEOUT, FIGURE_FORMATS, MAX_STEP, POLES, RESULT_FORMATS,
+                             TRACK, VERSION)
+from ..io.results import output_format
+from ..io.specs import load_any, load_gains, load_robot, load_trajectory
+from .batch import Interrupted, load_manifest, plan, run_batch, summary_table, write_summary
+from .pipeline import feedforward_to_file, write_result
 
 
 def _fail(message, code=1):
@@ -56,7 +68,7 @@ class OneLineErrors(click.Group):
 
 
 @click.group(cls=OneLineErrors, context_settings={"help_option_names": ["-h", "--help"]})
-@click.version_option(__version__, prog_name="ejnea")
+@click.version_option(VERSION, prog_name="ejnea")
 def main():
     """Exact feedforward torques and feedback linearization for robots with elastic joints
     (the Elastic Joints Newton-Euler Algorithm, Buondonno & De Luca, IROS 2015)."""
@@ -67,7 +79,7 @@ def main():
 @click.argument("trajectory")
 @click.option("-o", "--output", required=True, metavar="OUT.csv|OUT.mcap",
               help="Result file; the format comes from the extension unless --format is given.")
-@click.option("--format", "fmt", type=click.Choice(["csv", "mcap"], case_sensitive=False),
+@click.option("--format", "fmt", type=click.Choice(RESULT_FORMATS, case_sensitive=False),
               help="Output format (default: from the extension).")
 @click.option("--plot", "plot_to", metavar="DIR|FILE.pdf",
               help="Also draw the seed's Figs. 1-5 of the result: PNG files in DIR, or the "
@@ -76,10 +88,6 @@ def main():
 def feedforward(robot, trajectory, output, fmt, plot_to):
     """Nominal motor torque tau_d, motor positions, deflections and the rigid-vs-elastic
     torque difference of ROBOT along TRAJECTORY (both YAML specs)."""
-    from .batch import feedforward_to_file
-    from .outputs import output_format
-    from .specs import load_robot, load_trajectory
-
     fmt = output_format(output, fmt)
     rob, traj = load_robot(robot), load_trajectory(trajectory)
     summary = feedforward_to_file(rob, traj, output, fmt, (robot, trajectory), plot_to)
@@ -93,7 +101,7 @@ def feedforward(robot, trajectory, output, fmt, plot_to):
 @click.option("-o", "--output", required=True, metavar="DIR|FILE.pdf",
               help="A directory (created if missing) for one file per figure, or FILE.pdf "
                    "for all figures as pages of one PDF (FILE.png/.svg with one --figure).")
-@click.option("--format", "fmt", type=click.Choice(["png", "pdf", "svg"], case_sensitive=False),
+@click.option("--format", "fmt", type=click.Choice(FIGURE_FORMATS, case_sensitive=False),
               help="Figure file format in DIR (default png).")
 @click.option("--figure", "which", type=click.IntRange(1, 5), multiple=True, metavar="K",
               help="Draw only figure K (1-5 of a feedforward result, 1-4 of a tracking "
@@ -111,8 +119,7 @@ def plot(result, output, fmt, which, robot):
     1 tracking error e = q_d - q, 2 |e| on a log scale, 3 motor torques tau, 4 link
     positions q over q_d.  Revolute joints in deg, deg/s, N m, prismatic joints in m,
     m/s, N on a right axis."""
-    from . import plot as plotting
-    from .specs import load_robot
+    from ..io import plot as plotting
 
     plotting.target(output, fmt, len(set(which)) or len(plotting.ALL))   # check before reading
     rob = load_robot(robot) if robot else None
@@ -134,8 +141,6 @@ def _wrote_figures(paths, output) -> str:
 @reports_errors
 def validate(files):
     """Check robot and trajectory specs; print a one-line summary of each."""
-    from .specs import SpecError, load_any
-
     failed = 0
     for path in files:
         try:
@@ -151,8 +156,6 @@ def validate(files):
 
 
 def describe(spec, path) -> str:
-    from .model import Robot
-
     if isinstance(spec, Robot):
         n_p = int(spec.prismatic.sum())
         kinds = f"{spec.N - n_p} revolute" + (f", {n_p} prismatic" if n_p else "")
@@ -171,7 +174,7 @@ def describe(spec, path) -> str:
               help="Shorthand: run this robot along every TRAJ given as arguments.")
 @click.argument("trajectories", nargs=-1)
 @click.option("-o", "--output-dir", metavar="DIR", help="Output directory (shorthand form).")
-@click.option("--format", "fmt", type=click.Choice(["csv", "mcap"], case_sensitive=False),
+@click.option("--format", "fmt", type=click.Choice(RESULT_FORMATS, case_sensitive=False),
               help="Output format (shorthand form; default csv).")
 @click.option("-j", "--jobs", "workers", type=click.IntRange(min=1), metavar="N",
               help="Parallel workers (default: the machine's cores).")
@@ -179,7 +182,8 @@ def describe(spec, path) -> str:
               help="Run the jobs on the Dask distributed cluster whose scheduler is at ADDRESS "
                    "(e.g. tcp://host:8786; needs the 'dask' extra; the workers must see the "
                    "same files).")
-@click.option("--connect-timeout", type=click.FloatRange(min=0, min_open=True), default=10.0,
+@click.option("--connect-timeout", type=click.FloatRange(min=0, min_open=True),
+              default=CONNECT_TIMEOUT,
               show_default=True, metavar="SECONDS", help="How long to try to reach --scheduler.")
 @click.option("--skip-existing", is_flag=True,
               help="Skip jobs whose output file exists (resumes an interrupted batch).")
@@ -192,9 +196,6 @@ def batch(manifest, robot, trajectories, output_dir, fmt, workers, scheduler, co
     Writes DIR/<robot stem>__<trajectory stem>.<format> per job (the bytes `ejnea
     feedforward` writes) and DIR/summary.csv; a failed job is a row of the summary, and
     the exit status is 1 if any job failed (130 on Ctrl-C)."""
-    from .batch import Interrupted, load_manifest, plan, run_batch, summary_table, write_summary
-    from .outputs import OutputError
-
     if robot:
         trajs = ((manifest,) if manifest else ()) + trajectories
         if not trajs or not output_dir:
@@ -253,8 +254,6 @@ def batch(manifest, robot, trajectories, output_dir, fmt, workers, scheduler, co
 
 
 def _tracking_inputs(robot, trajectory, plant):
-    from .specs import check_pair, load_robot, load_trajectory
-
     rob, traj = load_robot(robot), load_trajectory(trajectory)
     check_pair(rob, traj)
     plant_rob = rob
@@ -275,20 +274,18 @@ def _check_step(max_step, period):
 
 
 def _write_tracking(output, fmt, res, rob, traj, inputs, extra):
-    from .outputs import tracking_layout, write_result
-
-    write_result(output, fmt, [res], rob, traj, inputs, tracking_layout(), extra)
+    write_result(output, fmt, [res], rob, traj, inputs, TRACK, extra)
 
 
 _TRACK_COMMON = [
     click.argument("robot"),
     click.argument("trajectory"),
     click.option("-o", "--output", required=True, metavar="OUT.csv|OUT.mcap", help="Result file."),
-    click.option("--format", "fmt", type=click.Choice(["csv", "mcap"], case_sensitive=False),
+    click.option("--format", "fmt", type=click.Choice(RESULT_FORMATS, case_sensitive=False),
                  help="Output format (default: from the extension)."),
     click.option("--plant", metavar="OTHER_ROBOT.yaml",
                  help="Simulate this robot instead of ROBOT (model mismatch)."),
-    click.option("--max-step", type=float, default=1e-4, show_default=True, metavar="H",
+    click.option("--max-step", type=float, default=MAX_STEP, show_default=True, metavar="H",
                  help="Largest RK4 step, s."),
 ]
 
@@ -302,7 +299,7 @@ def _track_options(fn):
 @main.command()
 @_track_options
 @click.option("--poles", type=float, metavar="P",
-              help="Place all four poles of every joint at -P (1/s); default 20.")
+              help=f"Place all four poles of every joint at -P (1/s); default {POLES:g}.")
 @click.option("--gains", "gains_file", metavar="GAINS.yaml",
               help="Explicit gains {K0, K1, K2, K3}, each a number or one per joint.")
 @click.option("--initial-error", type=float, default=0.0, show_default=True, metavar="E",
@@ -315,12 +312,6 @@ def track(robot, trajectory, output, fmt, plant, max_step, poles, gains_file, in
     """Closed-loop tracking of TRAJECTORY by feedback linearization (seed Sec. IV).
 
     Columns: q_d, q, e = q_d - q, tau, theta_m, tau_e (N each)."""
-    import numpy as np
-
-    from .control import Gains, run
-    from .outputs import output_format
-    from .specs import load_gains
-
     fmt = output_format(output, fmt)
     if poles is not None and gains_file:
         raise click.UsageError("give --poles or --gains, not both")
@@ -332,7 +323,7 @@ def track(robot, trajectory, output, fmt, plant, max_step, poles, gains_file, in
                                  param_hint="--initial-error")
     rob, traj, plant_rob = _tracking_inputs(robot, trajectory, plant)
     _check_step(max_step, control_period or traj.sample_time)
-    gains = load_gains(gains_file, rob.N) if gains_file else Gains.from_poles(poles or 20.0, rob.N)
+    gains = load_gains(gains_file, rob.N) if gains_file else Gains.from_poles(poles or POLES, rob.N)
     if control_period is not None:
         ratio = traj.sample_time / control_period if control_period > 0 else 0.0
         if ratio > 1e6:
@@ -358,11 +349,6 @@ def track(robot, trajectory, output, fmt, plant, max_step, poles, gains_file, in
 def simulate(robot, trajectory, output, fmt, plant, max_step):
     """Apply the feedforward tau_d open loop from the trajectory's exact initial state and
     report how far the link motion drifts from q_d (an end-to-end check)."""
-    import numpy as np
-
-    from .control import run
-    from .outputs import output_format
-
     fmt = output_format(output, fmt)
     rob, traj, plant_rob = _tracking_inputs(robot, trajectory, plant)
     _check_step(max_step, traj.sample_time)

@@ -64,8 +64,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .model import PRISMATIC, REVOLUTE, Robot, merge_inertia
-from .specs import SpecError, inertia_problem
+from ..core.errors import SpecError
+from ..core.model import (PRISMATIC, REVOLUTE, Robot, axis_rotation, inertia_problem,
+                          merge_inertia, rpy_matrix)
 
 MOVING = {"revolute": REVOLUTE, "continuous": REVOLUTE, "prismatic": PRISMATIC}
 JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
@@ -91,26 +92,6 @@ def _shown(name) -> str:
 def _hint(name, choices) -> str:
     close = difflib.get_close_matches(name, list(choices), n=1)
     return f" (did you mean '{close[0]}'?)" if close else ""
-
-
-def rpy_matrix(r, p, y) -> np.ndarray:
-    """URDF rpy: Rz(yaw) Ry(pitch) Rx(roll) (fixed axes x, y, z)."""
-    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
-    Rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
-    Ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
-    Rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
-    return Rz @ Ry @ Rx
-
-
-def axis_rotation(a) -> np.ndarray:
-    """A rotation R with R z = a (a unit): the shortest turn from z (from -z for a
-    downward axis, then a half turn about x); exact when a is a coordinate axis."""
-    a = np.asarray(a, float)
-    flip = a[2] < 0.0
-    x, y, z = -a if flip else a
-    S = np.array([[0.0, 0.0, x], [0.0, 0.0, y], [-x, -y, 0.0]])   # [v]x, v = z cross a
-    R = np.eye(3) + S + (S @ S) / (1.0 + z)
-    return R @ np.diag([1.0, -1.0, -1.0]) if flip else R
 
 
 @dataclass(frozen=True)

@@ -15,9 +15,12 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from .errors import SpecError
-from .model import PRISMATIC, REVOLUTE, DEFAULT_GRAVITY, Robot, from_dh, with_payload
-from .trajectory import Trajectory
+from ..core.control import Gains
+from ..core.errors import SpecError
+from ..core.model import (DEFAULT_GRAVITY, PRISMATIC, REVOLUTE, Robot, from_dh, inertia_problem,
+                          with_payload)
+from ..core.trajectory import Trajectory
+from . import urdf as urdf_mod
 
 
 # ---- reading ---------------------------------------------------------------------------
@@ -235,22 +238,6 @@ def inertia_matrix(node: Node, key) -> np.ndarray:
     return I
 
 
-def inertia_problem(I, semidefinite=False):
-    """Why a central inertia is not that of a rigid body (None if it is): it must be
-    positive definite (semidefinite: a point mass or a rod allowed) and its principal
-    moments must satisfy the triangle inequality."""
-    lam = np.linalg.eigvalsh(I)
-    tol = 1e-9 * max(abs(lam).max(), 1e-300)
-    moments = ", ".join(f"{x:.6g}" for x in lam)
-    if semidefinite and lam[0] < -tol:
-        return f"has a negative principal moment ({moments})"
-    if not semidefinite and lam[0] <= tol:
-        return f"not positive definite (principal moments {moments})"
-    if lam[0] + lam[1] < lam[2] - tol:
-        return f"principal moments {moments} break the triangle inequality (I1 + I2 >= I3)"
-    return None
-
-
 MAX_SPRING_POWER = 21
 
 
@@ -387,8 +374,6 @@ def urdf_robot_from_mapping(data, source, base_dir=None) -> Robot:
     with a drive (B, K) per chain joint from `drives` (by URDF joint name; `default` for
     the rest, field by field).  `urdf` is relative to base_dir (the spec's directory; the
     working directory for a mapping)."""
-    from . import urdf as urdf_mod
-
     top = Node(data, source)
     if "joints" in data:
         raise top.error("joints", "not allowed beside 'urdf' (a robot is given either by DH "
@@ -569,13 +554,6 @@ def load_trajectory(path_or_mapping) -> Trajectory:
     return trajectory_from_mapping(data, source)
 
 
-def check_pair(robot: Robot, traj: Trajectory):
-    """The trajectory must have one value per robot joint."""
-    if traj.N != robot.N:
-        raise SpecError(traj.source.get("file", "<trajectory>"), traj.source.get("count_field"),
-                        f"has {traj.N} joint values but robot '{robot.name}' has {robot.N} joints")
-
-
 def load_any(path):
     """A robot or a trajectory, told apart by their fields (for `ejnea validate`)."""
     data, source, base = read_yaml(path, "spec")
@@ -595,8 +573,6 @@ GAIN_FIELDS = ("K0", "K1", "K2", "K3")
 def load_gains(path_or_mapping, N: int):
     """Gains of (13) from YAML {K0, K1, K2, K3}: each a number (every joint) or N numbers;
     every joint's s^4 + K3 s^3 + K2 s^2 + K1 s + K0 must be Hurwitz."""
-    from .control import Gains
-
     data, source, _ = read_yaml(path_or_mapping, "gains")
     top = Node(data, source)
     top.check_keys(GAIN_FIELDS, required=GAIN_FIELDS)

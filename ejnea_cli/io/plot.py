@@ -42,7 +42,7 @@ line coding is the seed's, see `line_style`.
 The figures are `matplotlib.figure.Figure` objects made without pyplot, so nothing here
 needs a display or touches pyplot's global state; files are rendered by the Agg (PNG),
 PDF and SVG backends.  matplotlib is imported by this module only, never by
-`ejnea_cli.cli` at start-up, so `ejnea --help` stays fast.
+`ejnea_cli.app.cli` at start-up, so `ejnea --help` stays fast.
 """
 from __future__ import annotations
 
@@ -55,7 +55,9 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from .outputs import OutputError, atomic_file, read_result
+from ..core.errors import OutputError
+from ..core.registry import FIGURE_FORMATS, kind_of
+from .results import atomic_file, read_result
 
 # ---- line coding ---------------------------------------------------------------------
 
@@ -110,7 +112,8 @@ FIGURES = (
                r"$\tau_d - \tau_{r,d}$", False, "N m", "N"),
 )
 ALL = tuple(f.number for f in FIGURES)
-QUANTITIES = tuple(f.quantity for f in FIGURES)
+#: The quantities of a feedforward result that the figures draw.
+FEEDFORWARD_DRAWN = tuple(f.quantity for f in FIGURES)
 
 #: The figures of a tracking result (`ejnea track` / `ejnea simulate`).
 TRACK_FIGURES = (
@@ -125,11 +128,10 @@ TRACK_FIGURES = (
 )
 TRACK_ALL = tuple(f.number for f in TRACK_FIGURES)
 #: The quantities of a tracking result that the figures draw.
-TRACK_QUANTITIES = ("q_d", "q", "e", "tau")
+TRACK_DRAWN = ("q_d", "q", "e", "tau")
 KINDS = {"feedforward": FIGURES, "track": TRACK_FIGURES}
 KIND_NAMES = {"feedforward": "a feedforward result", "track": "a tracking result"}
 
-FORMATS = ("png", "pdf", "svg")
 MAX_POINTS = 20_000      # per line by default; longer results are decimated (decimate_indices)
 FIGSIZE = (8.0, 4.5)     # inches
 PNG_DPI = 150            # 1200 x 675 pixels
@@ -140,18 +142,9 @@ LINE_WIDTH = 1.6
 TITLE_CHARS = 70         # longer titles put the robot, trajectory and mode on a second line
 
 
-def kind_of(meta=None, series=None) -> str:
-    """'track' or 'feedforward': meta['kind'] when it is one of them, else 'track' if
-    the series hold q_d."""
-    kind = (meta or {}).get("kind")
-    if kind in KINDS:
-        return kind
-    return "track" if series is not None and "q_d" in series else "feedforward"
-
-
 def quantities(kind: str) -> tuple:
     """The series the figures of a result of this kind draw."""
-    return TRACK_QUANTITIES if kind == "track" else QUANTITIES
+    return TRACK_DRAWN if kind == "track" else FEEDFORWARD_DRAWN
 
 
 def select(kind: str, which=None, source=None) -> tuple:
@@ -215,7 +208,7 @@ class Collector:
         self.total = int(total)
         self.stride = _stride(self.total, max_points)
         self.seen = 0
-        self._t, self._parts = [], {q: [] for q in QUANTITIES}
+        self._t, self._parts = [], {q: [] for q in FEEDFORWARD_DRAWN}
 
     def watch(self, chunks):
         for part in chunks:
@@ -224,7 +217,7 @@ class Collector:
             if self.seen + n == self.total and (keep.size == 0 or keep[-1] != n - 1):
                 keep = np.append(keep, n - 1)
             self._t.append(np.asarray(part.t)[keep])
-            for q in QUANTITIES:
+            for q in FEEDFORWARD_DRAWN:
                 self._parts[q].append(np.asarray(getattr(part, q))[keep])
             self.seen += n
             yield part
@@ -261,7 +254,7 @@ def subject(meta: dict) -> str:
     f = meta.get("file")
     if not parts[1] and f and Path(f).stem != parts[0]:
         text = f"{text} ({Path(f).name})" if text else Path(f).name
-    mode = meta.get("mode") if kind_of(meta) == "track" else None
+    mode = meta.get("mode") if kind_of(meta).name == "track" else None
     if mode:
         text = f"{text}, {mode}" if text else str(mode)
     return text
@@ -281,7 +274,7 @@ def figures(t, series, meta=None, figures=None, max_points=None) -> list:
     band (gid 'q_d') and then its q (gid 'q').  Lines longer than max_points are decimated
     (`decimate_indices`; None: MAX_POINTS, 0: never)."""
     meta = meta or {}
-    kind = kind_of(meta, series)
+    kind = kind_of(meta, series).name
     t = np.asarray(t, float)
     wanted = [KINDS[kind][k - 1] for k in select(kind, figures)] if (
         figures is None or len(figures)) else []
@@ -386,7 +379,7 @@ def plot_result(result, robot, traj=None, out="plots", fmt=None, which=None,
     """Draw and save the figures of a FeedforwardResult, or of a TrackResult (mode
     'closed loop' | 'open loop' for the titles), robot and trajectory naming the title and
     joints; `save` rules for `out` and fmt.  Returns the paths written."""
-    kind = "track" if hasattr(result, "q_d") else "feedforward"
+    kind = kind_of(None, vars(result)).name
     series = {q: getattr(result, q) for q in quantities(kind)}
     meta = meta_for(robot, traj, kind, mode)
     return save(figures(result.t, series, meta, which, max_points), out, fmt)
@@ -415,7 +408,7 @@ def load(path, robot=None):
     with warnings.catch_warnings():          # e.g. numpy's 'no data': the error says it
         warnings.simplefilter("ignore")
         t, series, meta = read_result(path)
-    kind = "track" if meta.get("kind") == "track" or "q_d" in series else "feedforward"
+    kind = "track" if "track" in (meta.get("kind"), kind_of(None, series).name) else "feedforward"
     needed = quantities(kind)
     missing = [q for q in needed if q not in series]
     if missing and kind == "track":
@@ -472,10 +465,10 @@ def target(out, fmt=None, count=len(ALL)):
     path = Path(out)
     if fmt is not None:
         fmt = fmt.lower()
-        if fmt not in FORMATS:
+        if fmt not in FIGURE_FORMATS:
             raise OutputError(f"{out}: unknown figure format {fmt!r} (valid: png, pdf, svg)")
     ext = path.suffix.lower().lstrip(".")
-    if ext in FORMATS and not path.is_dir():
+    if ext in FIGURE_FORMATS and not path.is_dir():
         if fmt and fmt != ext:
             raise OutputError(f"{out}: the extension says {ext} but the format is {fmt}")
         if ext != "pdf" and count != 1:

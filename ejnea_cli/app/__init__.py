@@ -1,0 +1,2 @@
+"""The app layer: the single-run pipeline, batches and the command line.  Uses `core`
+and `io`."""

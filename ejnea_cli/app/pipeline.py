@@ -1,0 +1,245 @@
+"""One run, from specs to files: what `ejnea feedforward` does, and the threads that
+overlap its stages (the next chunk computed ahead, the file written behind).
+
+`feedforward_to_file` is the single run that `ejnea feedforward` and every batch job
+make; `write_result` writes any result atomically; `Summary` gathers the figures the
+summary line and `summary.csv` report.
+"""
+from __future__ import annotations
+
+import queue
+import threading
+from contextlib import closing, contextmanager
+
+import numpy as np
+
+from ..core.cores import cores, set_cores
+from ..core.model import Robot
+from ..core.nominal import check_pair, feedforward_chunks
+from ..core.registry import CHUNK, FEEDFORWARD
+from ..io.results import atomic_file, write_csv, write_mcap
+
+
+class Stopped(Exception):
+    """Raised into a run by `stop_between_chunks` when its `stop()` says so."""
+
+
+def feedforward_to_file(robot, traj, output, fmt, attachments=(), plot_dir=None, stop=None):
+    """What `ejnea feedforward ROBOT TRAJ -o OUTPUT [--plot PLOT_DIR]` does: compute the
+    feedforward of `robot` along `traj`, write it atomically to `output` (the same bytes)
+    and, if asked, draw the figures into `plot_dir`; returns the run's Summary.  `stop`:
+    a function asked between chunks, True ends the run (Stopped, nothing written)."""
+    check_pair(robot, traj)
+    summary = Summary(robot)
+    chunks = feedforward_chunks(robot, traj)
+    if traj.num_samples > CHUNK:            # several chunks: compute the next meanwhile
+        chunks = computed_ahead(chunks)
+    with closing(chunks):                   # a failed write stops the computing at once
+        watched = summary.watch(chunks)
+        if plot_dir is not None:
+            from ..io import plot as plotting   # matplotlib loads only when figures are drawn
+            plotting.target(plot_dir)           # a bad plot target fails before computing
+            collected = plotting.Collector(traj.num_samples)
+            watched = collected.watch(watched)
+        if stop is not None:
+            watched = _stoppable(watched, stop)
+        write_result(output, fmt, watched, robot, traj, attachments)
+    if plot_dir is not None:
+        t, series = collected.result()
+        summary.figures = plotting.save(plotting.figures(t, series, plotting.meta_for(robot, traj)),
+                                        plot_dir)
+    return summary
+
+
+def _stoppable(chunks, stop):
+    for part in chunks:
+        if stop():
+            raise Stopped
+        yield part
+    if stop():
+        raise Stopped
+
+
+def write_result(path, fmt, chunks, robot, traj, attachments=(), kind=FEEDFORWARD, extra=None):
+    """Write a result (feedforward or tracking) atomically as CSV or MCAP."""
+    with atomic_file(path) as file, written_behind(file) as f:
+        if fmt == "csv":
+            write_csv(f, chunks, robot.N, kind.names)
+        else:
+            write_mcap(f, chunks, robot, traj, attachments, kind, extra)
+
+
+# ---- the next chunk computed ahead -----------------------------------------------
+
+def computed_ahead(chunks):
+    """The items of `chunks`, each computed in a background thread while the caller
+    uses the one before (the engine and numpy release the GIL: writing a chunk overlaps
+    computing the next).  At most two items wait; the thread keeps the caller's engine
+    core limit, and an error it meets is raised here, in order."""
+    ready, stop, limit, end = queue.Queue(maxsize=1), threading.Event(), cores(), object()
+
+    def hand_over(item):
+        while not stop.is_set():
+            try:
+                ready.put(item, timeout=0.05)
+                return True
+            except queue.Full:
+                pass
+        return False
+
+    def produce():
+        set_cores(limit)
+        try:
+            for part in chunks:
+                if not hand_over((part, None)):
+                    return
+        except BaseException as e:     # raised in the caller's thread instead
+            hand_over((None, e))
+            return
+        hand_over((end, None))
+
+    worker = threading.Thread(target=produce, name="ejnea-ahead", daemon=True)
+    worker.start()
+    try:
+        while True:
+            part, error = ready.get()
+            if error is not None:
+                raise error
+            if part is end:
+                return
+            yield part
+    finally:
+        stop.set()
+        worker.join()
+
+
+# ---- the file written behind --------------------------------------------------------
+
+_BEHIND_ITEMS = 8         # pieces of data waiting for the writing thread, at most
+_GATHER_BYTES = 1 << 20
+
+
+class _WriteBehind:
+    """A binary file written by a thread of its own: `write` queues the data and returns
+    (while at most _BEHIND_ITEMS pieces wait), so the caller formats and compresses the
+    next data while the system copies this one.  Small writes are gathered into pieces of
+    _GATHER_BYTES; the thread starts with the first piece (a small file is written at
+    `finish`, by the caller).  The data passed must not change afterwards.  An error of
+    the thread is raised by the next `write` or by `finish`."""
+
+    def __init__(self, f):
+        self._f, self._pos, self._small = f, f.tell(), bytearray()
+        self._queue, self._error, self._thread = queue.Queue(maxsize=_BEHIND_ITEMS), None, None
+
+    def _run(self):
+        while (data := self._queue.get()) is not None:
+            if self._error is None:
+                try:
+                    self._f.write(data)
+                except BaseException as e:    # raised in the writing thread instead
+                    self._error = e
+
+    def _put(self, data):
+        if self._thread is None:
+            thread = threading.Thread(target=self._run, name="ejnea-write", daemon=True)
+            thread.start()
+            self._thread = thread
+        self._queue.put(data)
+
+    def _check(self):
+        if self._error is not None:
+            raise self._error
+
+    def write(self, data) -> int:
+        self._check()
+        n = memoryview(data).nbytes
+        self._pos += n
+        if n < _GATHER_BYTES:
+            self._small += data
+            if len(self._small) < _GATHER_BYTES:
+                return n
+            data, self._small = self._small, bytearray()
+        elif self._small:
+            self._put(self._small)
+            self._small = bytearray()
+        self._put(data)
+        return n
+
+    def tell(self) -> int:
+        return self._pos
+
+    def finish(self, ok=True):
+        """Write what waits (ok) or drop it, and end the thread (also when interrupted
+        meanwhile); raise its error (ok)."""
+        if self._thread is None:
+            if ok and self._small:
+                self._f.write(self._small)
+            return
+        complete = False
+        try:
+            if ok and self._small:
+                self._queue.put(self._small)
+            complete = ok
+        finally:
+            if not complete:
+                self._error = self._error or OSError("abandoned")   # the thread skips the rest
+            self._queue.put(None)
+            self._thread.join()
+        if complete:
+            self._check()
+
+
+@contextmanager
+def written_behind(f):
+    """`f` (a binary file) as a _WriteBehind for the block; everything is written when
+    the block completes, nothing more after an error."""
+    behind = _WriteBehind(f)
+    complete = False
+    try:
+        yield behind
+        complete = True
+    finally:
+        behind.finish(ok=complete)
+
+
+# ---- the summary line --------------------------------------------------------------
+
+class Summary:
+    """Running figures of a result, gathered while its chunks stream past: per joint the
+    largest |phi|, the peak |tau| and the largest |tau - tau_rigid|."""
+
+    def __init__(self, robot: Robot):
+        self.robot = robot
+        self.samples = 0
+        self.max_phi = np.zeros(robot.N)
+        self.peak_tau = np.zeros(robot.N)
+        self.max_diff = np.zeros(robot.N)
+
+    def watch(self, chunks):
+        for part in chunks:
+            self.samples += len(part.t)
+            self.max_phi = np.maximum(self.max_phi, np.abs(part.phi).max(axis=0))
+            self.peak_tau = np.maximum(self.peak_tau, np.abs(part.tau).max(axis=0))
+            self.max_diff = np.maximum(self.max_diff, np.abs(part.tau_diff).max(axis=0))
+            yield part
+
+    @property
+    def max_phi_deg(self) -> float:
+        """Largest deflection of the revolute joints, deg (0 if none)."""
+        rev = ~self.robot.prismatic
+        return float(np.degrees(self.max_phi[rev]).max()) if rev.any() else 0.0
+
+    @property
+    def diff_percent(self) -> float:
+        """Largest |tau - tau_rigid| as a percentage of the peak |tau| (over all joints)."""
+        peak = self.peak_tau.max()
+        return float(100.0 * self.max_diff.max() / peak) if peak > 0 else 0.0
+
+    def line(self) -> str:
+        pr = self.robot.prismatic
+        phi = f"{self.max_phi_deg:.3g} deg" if (~pr).any() else ""
+        if pr.any():
+            phi += (", " if phi else "") + f"{1e3 * self.max_phi[pr].max():.3g} mm (prismatic)"
+        return (f"{self.samples} samples, {self.robot.N} joints; largest |phi| {phi}, "
+                f"peak |tau| {self.peak_tau.max():.4g}, "
+                f"largest |tau - tau_rigid| {self.diff_percent:.3g} % of peak |tau|")

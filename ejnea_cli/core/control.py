@@ -1,0 +1,266 @@
+"""Feedback linearization of elastic-joint robots (seed Sec. IV) and the plant (4a)-(4b).
+
+Control step, from the measured q, q', tau_e, tau_e' (seed 12-15, 45-52):
+
+    A = M(q) = CRBA(q),  A = L D L^T                               (46)
+    b1 = tau_e - EJNEA_2^*(q, q', 0)          q''  = A^-1 b1        (47, 49, 51; 14)
+    b2 = tau_e' - EJNEA_3^*(q, q', q'', 0)    q''' = A^-1 b2        (48, 50, 52; 15)
+    v = q_d'''' + K3 (q_d''' - q''') + K2 (q_d'' - q'') + K1 (q_d' - q') + K0 (q_d - q)   (13)
+    tau = EJNEA(q, q', q'', q''', v)                                 (45)
+
+which gives q'''' = v: per joint, s^4 + K3 s^3 + K2 s^2 + K1 s + K0 acting on the error.
+
+Plant, state x = (q, theta_m, q', theta_m'), with the spring tau_e = psi(theta_m - q)
+(linear, K phi, or polynomial), the motor friction F and the tip's wrench:
+
+    M(q) q'' + n(q, q') = tau_e                                      (4a)
+    B theta_m'' + F theta_m' + tau_e = tau                           (4b)
+
+integrated by fixed-step RK4 in compiled code (`control_kernels`).  All dynamics come
+from EJNEA's recursion (orders 0-2) and the CRBA.  Arrays are checked here, once.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .compiled import (crba_kernel, fl_torque_kernel, ldl_kernel, ldl_solve_kernel,
+                       link_acc_jerk_kernel, plant_kernel, rk4_kernel)
+from .engine import (_real, ejnea, finite, motor_side, series, spring_torque,
+                     tau_e_derivatives, tip_wrench_in_last_joint)
+from .model import Robot
+from .registry import MAX_STEP, TRACK
+
+
+def crba(robot: Robot, q) -> np.ndarray:
+    """Joint-space link inertia M(q) (46): (N,) -> (N, N), (T, N) -> (T, N, N)."""
+    (Q,), single = series(robot, q=q)
+    M = np.empty(Q.shape + (Q.shape[1],))
+    crba_kernel(robot.model, finite("q", Q), M)
+    return M[0] if single else M
+
+
+def _square(name, A) -> np.ndarray:
+    A = finite(name, _real(name, A))
+    if A.ndim not in (2, 3) or A.shape[-1] != A.shape[-2] or A.shape[-1] == 0:
+        raise ValueError(f"{name}: expected a square matrix (N, N) or a stack (T, N, N), "
+                         f"got shape {A.shape}")
+    return np.ascontiguousarray(A)
+
+
+def ldl(A):
+    """(L, D) with A = L diag(D) L^T; A (N, N) or (T, N, N), symmetric positive definite."""
+    A = _square("A", A)
+    A3 = A.reshape((-1,) + A.shape[-2:])
+    L, D = np.zeros_like(A3), np.zeros(A3.shape[:2])
+    ldl_kernel(A3, L, D)
+    return (L[0], D[0]) if A.ndim == 2 else (L, D)
+
+
+def ldl_solve(L, D, b):
+    """x with L diag(D) L^T x = b; b shaped (N,) or (T, N) like D."""
+    L = _square("L", L)
+    D, b = (np.ascontiguousarray(finite(n, _real(n, a))) for n, a in (("D", D), ("b", b)))
+    if D.shape != L.shape[:-1] or b.shape != D.shape:
+        raise ValueError(f"L, D, b: expected shapes (N, N), (N,), (N,) or (T, N, N), (T, N), "
+                         f"(T, N), got {L.shape}, {D.shape}, {b.shape}")
+    single = b.ndim == 1
+    L3, D2, b2 = (L[None], D[None], b[None]) if single else (L, D, b)
+    x = np.empty_like(b2)
+    ldl_solve_kernel(L3, D2, b2, x)
+    return x[0] if single else x
+
+
+# ---- Python API --------------------------------------------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class Gains:
+    """Per-joint gains of (13); each (N,).  p(s) = s^4 + K3 s^3 + K2 s^2 + K1 s + K0."""
+    K0: np.ndarray
+    K1: np.ndarray
+    K2: np.ndarray
+    K3: np.ndarray
+
+    @staticmethod
+    def from_poles(P, N: int) -> "Gains":
+        """All four poles of every joint at -P: (s + P)^4."""
+        P = np.broadcast_to(np.asarray(P, float), (N,)).copy()
+        if not np.all(np.isfinite(P)) or np.any(P <= 0):
+            raise ValueError(f"poles must be > 0, got {P.tolist()}")
+        return Gains(P**4, 4 * P**3, 6 * P**2, 4 * P)
+
+    def __post_init__(self):
+        for k in ("K0", "K1", "K2", "K3"):
+            object.__setattr__(self, k, np.atleast_1d(np.asarray(getattr(self, k), float)))
+        bad = np.flatnonzero(~hurwitz(self.K0, self.K1, self.K2, self.K3))
+        if bad.size:
+            raise ValueError(f"gains of joint(s) {', '.join(str(i + 1) for i in bad)} are not "
+                             "Hurwitz: s^4 + K3 s^3 + K2 s^2 + K1 s + K0 needs all K > 0, "
+                             "K3 K2 > K1 and K3 K2 K1 > K1^2 + K3^2 K0")
+
+    @property
+    def array(self) -> np.ndarray:
+        return np.ascontiguousarray(np.stack([self.K0, self.K1, self.K2, self.K3]))
+
+
+def hurwitz(K0, K1, K2, K3) -> np.ndarray:
+    """Routh-Hurwitz for s^4 + K3 s^3 + K2 s^2 + K1 s + K0, per joint."""
+    K0, K1, K2, K3 = (np.asarray(k, float) for k in (K0, K1, K2, K3))
+    with np.errstate(invalid="ignore"):
+        return ((K0 > 0) & (K1 > 0) & (K2 > 0) & (K3 > 0) & (K3 * K2 > K1)
+                & (K3 * K2 * K1 > K1**2 + K3**2 * K0) & np.isfinite(K0 + K1 + K2 + K3))
+
+
+def _one_sample(robot: Robot, **arrays):
+    """(N,) arrays, checked: real, finite, one sample each."""
+    out, single = series(robot, **arrays)
+    if not single:
+        raise ValueError(f"{next(iter(arrays))}: expected shape ({robot.N},) (one sample), "
+                         f"got {out[0].shape}")
+    return [finite(n, x[0]) for n, x in zip(arrays, out)]
+
+
+def link_acc_jerk(robot: Robot, q, dq, tau_e, dtau_e, tip_wrench=None):
+    """(14)-(15): the link acceleration q'' and jerk q''' from q, q', tau_e, tau_e' (N,),
+    with a constant wrench the tip exerts (tip frame) if given."""
+    q, dq, tau_e, dtau_e = _one_sample(robot, q=q, dq=dq, tau_e=tau_e, dtau_e=dtau_e)
+    ddq, d3q = np.empty_like(q), np.empty_like(q)
+    link_acc_jerk_kernel(robot.model, tip_wrench_in_last_joint(robot, tip_wrench), q, dq,
+                         tau_e, dtau_e, ddq, d3q)
+    return ddq, d3q
+
+
+class FeedbackLinearization:
+    """The seed's feedback-linearizing tracking controller for elastic joints."""
+
+    def __init__(self, robot: Robot, gains: Gains, tip_wrench=None):
+        """`tip_wrench`: a constant (force, moment) the tip exerts on the environment, in
+        the tip frame (as a trajectory's `tip_wrench`)."""
+        if gains.array.shape[1] != robot.N:
+            try:
+                gains = Gains(*(np.broadcast_to(k, (robot.N,)) for k in
+                                (gains.K0, gains.K1, gains.K2, gains.K3)))
+            except ValueError:
+                raise ValueError(f"gains: expected one per joint ({robot.N}) or one for all, "
+                                 f"got {gains.array.shape[1]}") from None
+        self.robot, self.gains = robot, gains
+        self.wrench, self._gains = tip_wrench_in_last_joint(robot, tip_wrench), gains.array
+
+    def torque(self, t, q, dq, tau_e, dtau_e, desired) -> np.ndarray:
+        """Motor torque (N,) from one measurement.  `desired` is a Trajectory (evaluated at
+        t, in SI) or a (5, N) array of q_d, q_d', q_d'', q_d''', q_d'''' at t."""
+        if hasattr(desired, "evaluate"):
+            qd = desired.evaluate([t], desired.si_scale(self.robot))[:, 0]
+        else:
+            qd = finite("desired", _real("desired", desired))
+            if qd.shape != (5, self.robot.N):
+                raise ValueError(f"desired: expected shape (5, {self.robot.N}) (q_d .. q_d''''), "
+                                 f"got {qd.shape}")
+            qd = np.ascontiguousarray(qd)
+        q, dq, tau_e, dtau_e = _one_sample(self.robot, q=q, dq=dq, tau_e=tau_e, dtau_e=dtau_e)
+        tau = np.empty(self.robot.N)
+        fl_torque_kernel(self.robot.model, self.wrench, self._gains, q, dq, tau_e, dtau_e, qd,
+                         tau)
+        return tau
+
+
+def plant_derivative(robot: Robot, x, tau, tip_wrench=None) -> np.ndarray:
+    """(4a)-(4b): dx/dt for the state x = (q, theta_m, q', theta_m') (4N,) under the motor
+    torque tau (N,)."""
+    N = robot.N
+    x = finite("x", _real("x", x))
+    if x.shape != (4 * N,):
+        raise ValueError(f"x: expected shape ({4 * N},) (q, theta_m, q', theta_m'), got {x.shape}")
+    (tau,) = _one_sample(robot, tau=tau)
+    dx = np.empty(4 * N)
+    plant_kernel(robot.model, tip_wrench_in_last_joint(robot, tip_wrench),
+                 np.ascontiguousarray(x), tau, dx)
+    return dx
+
+
+# ---- closed-loop tracking and open-loop simulation ----------------------------------
+
+_CHUNK_SAMPLES = 200     # samples simulated per compiled call (bounds the desired-motion buffer)
+
+
+@dataclass(frozen=True, eq=False)
+class TrackResult:
+    """t (T,) and every quantity of `registry.TRACK` as (T, N)."""
+    t: np.ndarray
+    q_d: np.ndarray
+    q: np.ndarray
+    e: np.ndarray
+    tau: np.ndarray
+    theta_m: np.ndarray
+    tau_e: np.ndarray
+    step: float = 0.0
+
+    def table(self) -> np.ndarray:
+        return np.column_stack([self.t] + [getattr(self, n) for n in TRACK.names])
+
+
+def integration_step(sample_time, control_period=None, max_step=MAX_STEP):
+    """RK4 step h <= max_step dividing the control period (or else the sample time)."""
+    base = control_period or sample_time
+    return base / max(1, int(np.ceil(base / max_step - 1e-9)))
+
+
+def initial_state(plant: Robot, traj, initial_error=0.0):
+    """x0 = (q, theta_m, q', theta_m') at t_0 with q = q_d + E and the link velocity,
+    acceleration and jerk equal to the desired ones: theta_m from (4a), theta_m' from (5)."""
+    qd = traj.evaluate(traj.times[:1], traj.si_scale(plant))[:, 0]
+    q0 = qd[0] + np.broadcast_to(np.asarray(initial_error, float), (plant.N,))
+    tau_e, dtau_e = tau_e_derivatives(plant, [q0, qd[1], qd[2], qd[3]], traj.tip_wrench)[:, 0]
+    zero = np.zeros(plant.N)
+    _, dphi, _, _, phi = motor_side(plant, zero, zero, zero, tau_e, dtau_e, zero)
+    return np.concatenate([q0, q0 + phi, qd[1], qd[1] + dphi])
+
+
+def run(robot: Robot, traj, gains=None, initial_error=0.0, control_period=None, plant=None,
+        max_step=MAX_STEP) -> TrackResult:
+    """Simulate the elastic-joint plant along `traj`.  With `gains`: closed loop under
+    feedback linearization computed on `robot` (continuously, or sampled and held every
+    `control_period`).  Without: open loop under the feedforward tau_d of `robot`."""
+    plant = plant or robot
+    mode = 1 if gains is None else 0
+    fl = None if gains is None else FeedbackLinearization(robot, gains, traj.tip_wrench)
+    g = np.zeros((4, robot.N)) if fl is None else fl._gains
+    dt = traj.sample_time
+    h = integration_step(dt, control_period, max_step)
+    per_sample = int(round(dt / h))
+    hold = int(round(control_period / h)) if control_period else 0
+    scale = traj.si_scale(robot)
+    x = initial_state(plant, traj, initial_error)
+    K_total = traj.num_samples
+    xs, taus = np.empty((K_total, 4 * robot.N)), np.empty((K_total, robot.N))
+    ctrl = (robot.model, tip_wrench_in_last_joint(robot, traj.tip_wrench))
+    sim = (plant.model, tip_wrench_in_last_joint(plant, traj.tip_wrench))
+    t0 = traj.times[0]
+    for k0 in range(0, K_total - 1, _CHUNK_SAMPLES):
+        k1 = min(k0 + _CHUNK_SAMPLES, K_total - 1)
+        n = (k1 - k0) * per_sample
+        th = t0 + (k0 * per_sample + 0.5 * np.arange(2 * n + 1)) * h
+        th[-1] = traj.sample_times(k1, k1 + 1)[0]
+        des = traj.evaluate(th, scale)                                  # (5, 2n+1, N)
+        end = traj.evaluate(th[2::2], scale, left=True)                 # (5, n, N)
+        ff, ff_end = ((ejnea(robot, *des, traj.tip_wrench), ejnea(robot, *end, traj.tip_wrench))
+                      if mode == 1 else
+                      (np.zeros((2 * n + 1, robot.N)), np.zeros((n, robot.N))))
+        rk4_kernel(mode, *ctrl, *sim, g, x, np.ascontiguousarray(des.transpose(1, 0, 2)), ff,
+                   np.ascontiguousarray(end.transpose(1, 0, 2)), ff_end, h, n, hold, per_sample,
+                   xs[k0:k1], taus[k0:k1])
+    # the last sample: state and the torque that would be applied there (one step of
+    # length 0 records it)
+    tlast = traj.sample_times(K_total - 1)
+    des = np.ascontiguousarray(traj.evaluate(tlast, scale).transpose(1, 0, 2))   # (1, 5, N)
+    ff = ejnea(robot, *des[0], traj.tip_wrench)[None] if mode == 1 else np.zeros((1, robot.N))
+    x_end = x.copy()
+    rk4_kernel(mode, *ctrl, *sim, g, x_end, np.concatenate([des] * 2), np.concatenate([ff] * 2),
+               des, ff, 0.0, 1, 0, 1, xs[-1:], taus[-1:])
+    t = traj.sample_times()
+    N = robot.N
+    q_d = traj.evaluate(t, scale)[0]
+    q, th_m = xs[:, :N], xs[:, N:2 * N]
+    return TrackResult(t=t, q_d=q_d, q=q, e=q_d - q, tau=taus, theta_m=th_m,
+                       tau_e=spring_torque(plant, th_m - q), step=h)

@@ -1,0 +1,97 @@
+"""Nominal feedforward along a desired link trajectory: tau_d, theta_m,d, phi_d, ...
+
+`feedforward(robot, trajectory)` returns every quantity as (T, N) arrays;
+`feedforward_chunks` yields the same in pieces of bounded size, for long runs.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .engine import (PARALLEL_FROM, _motor_side, _tau_e, rigid_from_tau_e,
+                     tip_wrench_in_last_joint)
+from .errors import SpecError
+from .model import Robot
+from .registry import CHUNK, FEEDFORWARD
+from .trajectory import Trajectory
+
+NAMES = FEEDFORWARD.names
+
+
+@dataclass(frozen=True, eq=False)
+class FeedforwardResult:
+    """t (T,) and every quantity of `registry.FEEDFORWARD` as a (T, N) array."""
+    t: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+    ddq: np.ndarray
+    d3q: np.ndarray
+    d4q: np.ndarray
+    tau: np.ndarray
+    theta_m: np.ndarray
+    dtheta_m: np.ndarray
+    ddtheta_m: np.ndarray
+    phi: np.ndarray
+    tau_e: np.ndarray
+    dtau_e: np.ndarray
+    ddtau_e: np.ndarray
+    tau_rigid: np.ndarray
+    tau_diff: np.ndarray
+
+    def table(self) -> np.ndarray:
+        """(T, 1 + 15 N): t, then each quantity's N columns, in output order."""
+        return np.column_stack([self.t] + [getattr(self, n) for n in NAMES])
+
+    @staticmethod
+    def concatenate(parts) -> "FeedforwardResult":
+        parts = list(parts)
+        return FeedforwardResult(**{k: np.concatenate([getattr(p, k) for p in parts])
+                                    for k in ("t",) + NAMES})
+
+
+def feedforward_at(robot: Robot, t, qs, tip_wrench=None, threads=None) -> FeedforwardResult:
+    """The result at times t (T,) for the link motion qs (5, T, N): q_d and its first four
+    derivatives, SI."""
+    q, dq, ddq, d3q, d4q = qs
+    Q = np.ascontiguousarray(np.stack(qs, axis=-1))
+    tau_e, dtau_e, ddtau_e = _tau_e(robot, Q, tip_wrench_in_last_joint(robot, tip_wrench),
+                                    threads)
+    theta_m, dtheta_m, ddtheta_m, tau, phi = _motor_side(
+        robot, *(np.ascontiguousarray(x) for x in (q, dq, ddq, tau_e, dtau_e, ddtau_e)))
+    tau_rigid = rigid_from_tau_e(robot, tau_e, dq, ddq)                    # (2)
+    return FeedforwardResult(t=t, q=q, dq=dq, ddq=ddq, d3q=d3q, d4q=d4q, tau=tau,
+                             theta_m=theta_m, dtheta_m=dtheta_m, ddtheta_m=ddtheta_m,
+                             phi=phi, tau_e=tau_e, dtau_e=dtau_e, ddtau_e=ddtau_e,
+                             tau_rigid=tau_rigid, tau_diff=tau - tau_rigid)
+
+
+def check_pair(robot: Robot, traj: Trajectory):
+    """The trajectory must have one value per robot joint."""
+    if traj.N != robot.N:
+        raise SpecError(traj.source.get("file", "<trajectory>"), traj.source.get("count_field"),
+                        f"has {traj.N} joint values but robot '{robot.name}' has {robot.N} joints")
+
+
+def feedforward_chunks(robot: Robot, trajectory: Trajectory, chunk: int = CHUNK):
+    """Yield FeedforwardResult pieces of at most `chunk` samples, in time order."""
+    check_pair(robot, trajectory)
+    scale = trajectory.si_scale(robot)
+    threads = chunk >= PARALLEL_FROM and trajectory.num_samples >= PARALLEL_FROM
+    for start in range(0, trajectory.num_samples, chunk):
+        t = trajectory.sample_times(start, start + chunk)
+        with np.errstate(all="ignore"):
+            part = feedforward_at(robot, t, trajectory.evaluate(t, scale), trajectory.tip_wrench,
+                                  threads)
+        bad = [n for n in NAMES if not np.isfinite(getattr(part, n)).all()]
+        if bad:   # overflow from extreme values: refuse, so no nan/inf reaches a file
+            k = np.flatnonzero(~np.isfinite(getattr(part, bad[0])).all(axis=1))[0]
+            raise SpecError(trajectory.source.get("file", "<trajectory>"), None,
+                            f"{bad[0]} is not finite at t = {t[k]:g} s (values too large "
+                            "or segments too short for double precision)")
+        yield part
+
+
+def feedforward(robot: Robot, trajectory: Trajectory) -> FeedforwardResult:
+    """Every feedforward quantity along the trajectory's samples, (T, N) each."""
+    return FeedforwardResult.concatenate(feedforward_chunks(robot, trajectory))

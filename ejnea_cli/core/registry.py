@@ -1,0 +1,87 @@
+"""Every name, unit, format and default that more than one module needs, written once.
+
+The result kinds (`FEEDFORWARD`, `TRACK`) list their quantities in file order; writers,
+readers, plots, batch and the command line take them from here.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+VERSION = "0.1.0"
+
+
+class Quantity(NamedTuple):
+    name: str
+    description: str
+    unit: str              # of a revolute joint
+    prismatic_unit: str    # of a prismatic joint
+
+    def unit_of(self, prismatic: bool) -> str:
+        return self.prismatic_unit if prismatic else self.unit
+
+
+class Kind(NamedTuple):
+    """A kind of result: what it is called, its MCAP topic and schema, and its
+    quantities (N columns each, in file order)."""
+    name: str
+    topic: str
+    schema_name: str
+    quantities: tuple
+
+    @property
+    def names(self) -> tuple:
+        return tuple(q.name for q in self.quantities)
+
+
+FEEDFORWARD = Kind("feedforward", "/ejnea/feedforward", "ejnea.Feedforward", (
+    Quantity("q", "desired link position", "rad", "m"),
+    Quantity("dq", "desired link velocity", "rad/s", "m/s"),
+    Quantity("ddq", "desired link acceleration", "rad/s^2", "m/s^2"),
+    Quantity("d3q", "desired link jerk", "rad/s^3", "m/s^3"),
+    Quantity("d4q", "desired link snap", "rad/s^4", "m/s^4"),
+    Quantity("tau", "nominal motor torque tau_d (seed 43)", "N m", "N"),
+    Quantity("theta_m", "motor position", "rad", "m"),
+    Quantity("dtheta_m", "motor velocity", "rad/s", "m/s"),
+    Quantity("ddtheta_m", "motor acceleration (seed 42)", "rad/s^2", "m/s^2"),
+    Quantity("phi", "joint deflection theta_m - q", "rad", "m"),
+    Quantity("tau_e", "elastic torque psi(theta_m - q) (seed 39)", "N m", "N"),
+    Quantity("dtau_e", "first derivative of tau_e (seed 40)", "N m/s", "N/s"),
+    Quantity("ddtau_e", "second derivative of tau_e (seed 41)", "N m/s^2", "N/s^2"),
+    Quantity("tau_rigid", "rigid-robot torque (M + B) q'' + n + F q' (seed 2)", "N m", "N"),
+    Quantity("tau_diff", "tau - tau_rigid", "N m", "N"),
+))
+
+TRACK = Kind("track", "/ejnea/track", "ejnea.Track", (
+    Quantity("q_d", "desired link position", "rad", "m"),
+    Quantity("q", "simulated link position", "rad", "m"),
+    Quantity("e", "tracking error q_d - q", "rad", "m"),
+    Quantity("tau", "applied motor torque", "N m", "N"),
+    Quantity("theta_m", "simulated motor position", "rad", "m"),
+    Quantity("tau_e", "elastic torque psi(theta_m - q)", "N m", "N"),
+))
+
+KINDS = {k.name: k for k in (FEEDFORWARD, TRACK)}
+
+
+def kind_of(meta=None, names=()) -> Kind:
+    """The kind of a result: meta['kind'] when it names one, else TRACK when its
+    quantities include q_d (only a tracking result has it), else FEEDFORWARD."""
+    named = KINDS.get((meta or {}).get("kind"))
+    if named is not None:
+        return named
+    return TRACK if "q_d" in names else FEEDFORWARD
+
+
+def column_names(N: int, names) -> list:
+    """The CSV header: t, then `<quantity>_<i>` for i = 1..N, quantity by quantity."""
+    return ["t"] + [f"{q}_{i}" for q in names for i in range(1, N + 1)]
+
+
+RESULT_FORMATS = ("csv", "mcap")          # result files, by extension or --format
+FIGURE_FORMATS = ("png", "pdf", "svg")    # figures, by extension or --format
+
+# defaults that the command line shows and the library uses
+MAX_STEP = 1e-4            # s, the largest RK4 step of `track` / `simulate`
+POLES = 20.0               # 1/s, the default pole of `track`'s error dynamics
+CONNECT_TIMEOUT = 10.0     # s, to reach a Dask scheduler
+CHUNK = 10_000             # samples computed and written at a time

@@ -1,0 +1,2 @@
+"""The io layer: specs (YAML, URDF) in, results (CSV, MCAP, figures) out.  Uses `core`,
+never `app`."""
