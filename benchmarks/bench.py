@@ -4,7 +4,9 @@
 
 Every figure is a median over repeats.  Pinocchio (the `pin` package, a benchmark-only
 extra) computes the rigid RNEA of the same LWR model side by side, as the reference for
-"compiled rigid dynamics"; its torque is also checked against ours (tau_e).
+"compiled rigid dynamics"; its torque is also checked against ours (tau_e).  The API's
+figures are measured as a user gets them: in a fresh Python that imports only
+`ejnea_cli` (nothing loads numba or anything else first), in the same run as Pinocchio's.
 """
 from __future__ import annotations
 
@@ -24,6 +26,38 @@ sys.path.insert(0, str(ROOT / "tests"))
 
 import ejnea_cli as ej                                        # noqa: E402
 from ejnea_cli.control import FeedbackLinearization, Gains  # noqa: E402
+
+# The API's figures, in a fresh process that imports only ejnea_cli: batched tau_d of
+# T = 4001 random LWR samples, one sample, one control step; seconds, as JSON.
+FRESH_API = r"""
+import json, statistics, sys, time
+import numpy as np
+import ejnea_cli as ej
+from ejnea_cli.control import FeedbackLinearization, Gains
+
+def median_time(fn, repeats, inner=1):
+    fn()
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(inner):
+            fn()
+        ts.append((time.perf_counter() - t0) / inner)
+    return statistics.median(ts)
+
+robot = ej.load_robot(sys.argv[1])
+T = int(sys.argv[2])
+qs = np.random.default_rng(0).uniform(-1.5, 1.5, (5, T, robot.N))
+one = [np.random.default_rng(1).uniform(-1, 1, robot.N) for _ in range(5)]
+fl = FeedbackLinearization(robot, Gains.from_poles(20.0, robot.N))
+tau_e, dtau_e, _ = ej.elastic_torques(robot, *one)
+desired = np.array(one)
+print(json.dumps({
+    "batched": median_time(lambda: ej.ejnea(robot, *qs), 20) / T,
+    "one": median_time(lambda: ej.ejnea(robot, *one), 200, 20),
+    "step": median_time(lambda: fl.torque(0.0, one[0], one[1], tau_e, dtau_e, desired), 200, 20),
+    "numba loaded": "numba" in sys.modules}))
+"""
 
 LWR = ROOT / "robots" / "kuka_lwr.yaml"
 LWR_TRAJ = ROOT / "trajectories" / "lwr_rest_to_rest.yaml"
@@ -55,16 +89,24 @@ def pinocchio_model(robot):
     return model
 
 
-def throughput(robot, T=4001):
-    rng = np.random.default_rng(0)
-    qs = rng.uniform(-1.5, 1.5, (5, T, robot.N))
-    t_ej = median_time(lambda: ej.ejnea(robot, *qs), 20) / T
-    out = {"ejnea (batched, T=4001)": t_ej}
+def fresh_api(T=4001) -> dict:
+    """The API's figures in a fresh process that imports only ejnea_cli (FRESH_API)."""
+    import json
+    p = subprocess.run([sys.executable, "-c", FRESH_API, str(LWR), str(T)], check=True,
+                       capture_output=True, text=True, cwd=tempfile.gettempdir())
+    return json.loads(p.stdout)
+
+
+def pinocchio_figures(robot, T=4001) -> dict:
+    """Pinocchio's rigid RNEA of the same model: a Python loop, rneaInParallel on every
+    core, one call; seconds per sample or call.  Empty when pin is not installed."""
     try:
         import pinocchio as pin
     except ImportError:
         print("  (pinocchio not installed: pip install pin)")
-        return out
+        return {}
+    rng = np.random.default_rng(0)
+    qs = rng.uniform(-1.5, 1.5, (5, T, robot.N))
     model = pinocchio_model(robot)
     data = model.createData()
     q, v, a = (np.ascontiguousarray(x) for x in qs[:3])
@@ -72,39 +114,33 @@ def throughput(robot, T=4001):
     def loop():
         for k in range(T):
             pin.rnea(model, data, q[k], v[k], a[k])
-    out["pinocchio rnea, Python loop"] = median_time(loop, 10) / T
+    out = {"loop": median_time(loop, 10) / T}
     tau = np.empty((robot.N, T))
     qT, vT, aT = (np.asfortranarray(x.T) for x in (q, v, a))
     threads = os.cpu_count() or 1
     pool = pin.ModelPool(model, threads)
-    out[f"pinocchio rneaInParallel ({threads} threads)"] = median_time(
-        lambda: pin.rneaInParallel(threads, pool, qT, vT, aT, tau), 20) / T
+    out["parallel"] = median_time(lambda: pin.rneaInParallel(threads, pool, qT, vT, aT, tau),
+                                  20) / T
+    one = [np.random.default_rng(1).uniform(-1, 1, robot.N) for _ in range(3)]
+    out["one"] = median_time(lambda: pin.rnea(model, data, *one), 200, 20)
     ref = np.array([pin.rnea(model, data, q[k], v[k], a[k]).copy() for k in range(50)])
     err = np.abs(ej.ejnea2(robot, q[:50], v[:50], a[:50]) - ref).max() / np.abs(ref).max()
     print(f"  check: tau_e vs pinocchio rnea, max relative difference {err:.1e}")
     return out
 
 
-def latency(robot):
-    rng = np.random.default_rng(1)
-    N = robot.N
-    one = [rng.uniform(-1, 1, N) for _ in range(5)]
-    t_one = median_time(lambda: ej.ejnea(robot, *one), 200, 20)
-    fl = FeedbackLinearization(robot, Gains.from_poles(20.0, N))
-    tau_e, dtau_e, _ = ej.elastic_torques(robot, *one)
-    desired = np.array(one)
-    t_ctl = median_time(lambda: fl.torque(0.0, one[0], one[1], tau_e, dtau_e, desired), 200, 20)
-    out = {"ejnea, one sample (N,)": t_one,
-           "control step (CRBA + LDL^T + EJNEA2* + EJNEA3* + EJNEA)": t_ctl}
-    try:
-        import pinocchio as pin
-    except ImportError:
-        return out
-    model = pinocchio_model(robot)
-    data = model.createData()
-    out["pinocchio rnea, one sample (rigid tau only)"] = median_time(
-        lambda: pin.rnea(model, data, one[0], one[1], one[2]), 200, 20)
-    return out
+def api_against_pinocchio(robot, T=4001) -> list:
+    """(figure, ejnea, Pinocchio's, ratio, target ratio) rows: the API in a fresh process,
+    Pinocchio in this one, in the same run."""
+    api, pin_ = fresh_api(T), pinocchio_figures(robot, T)
+    best = min(pin_.get("loop", np.inf), pin_.get("parallel", np.inf))
+    rows = [("ejnea, batched T = %d, per sample" % T, api["batched"], best, 0.8),
+            ("ejnea, one sample", api["one"], pin_.get("one", np.nan), 2.5),
+            ("control step (CRBA + LDL^T + EJNEA_2^* + EJNEA_3^* + EJNEA)", api["step"],
+             pin_.get("one", np.nan), 5.0)]
+    if api["numba loaded"]:
+        print("  note: the fresh process loaded numba (no ahead-of-time build installed)")
+    return [(name, t, ref, t / ref, target) for name, t, ref, target in rows], pin_
 
 
 def scaling(rounds=25):
@@ -195,20 +231,20 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="skip the 1-hour runs")
     args = ap.parse_args()
-    import numba
-
-    from ejnea_cli.aot import BUILT
-    print(f"ejnea {ej.__version__} benchmark: {os.cpu_count()} cores, numba "
-          f"{numba.__version__}, {numba.config.NUMBA_NUM_THREADS} threads, "
+    from ejnea_cli.core.compiled import AHEAD_OF_TIME
+    print(f"ejnea {ej.__version__} benchmark: {os.cpu_count()} cores, "
           f"{time.strftime('%Y-%m-%d')}; kernels compiled ahead of time at install: "
-          f"{'yes' if BUILT else 'no (pip install . builds them)'}")
+          f"{'yes' if AHEAD_OF_TIME else 'no (pip install . builds them)'}")
     robot = ej.load_robot(LWR)
-    print("\nThroughput, LWR (N = 7), us per sample:")
-    for k, v in throughput(robot).items():
-        print(f"  {k:55s} {v * 1e6:8.3f}")
-    print("\nLatency, LWR, us per call:")
-    for k, v in latency(robot).items():
-        print(f"  {k:55s} {v * 1e6:8.2f}")
+    print("\nThe API in a fresh process (imports only ejnea_cli) against Pinocchio's rnea, "
+          "LWR (N = 7), us:")
+    rows, pin_ = api_against_pinocchio(robot)
+    print(f"  {'':62s} {'ejnea':>8s} {'pin':>8s} {'ratio':>6s} {'target':>7s}")
+    for name, t, ref, ratio, target in rows:
+        print(f"  {name:62s} {t * 1e6:8.3f} {ref * 1e6:8.3f} {ratio:6.2f} {'<= %g' % target:>7s}")
+    if pin_:
+        print(f"  (Pinocchio: Python loop {pin_['loop'] * 1e6:.3f} us, rneaInParallel "
+              f"{pin_['parallel'] * 1e6:.3f} us per sample; one call {pin_['one'] * 1e6:.2f} us)")
     print("\nScaling, random revolute chains:")
     print("     N   ejnea us/sample  per-joint ns   control step us")
     rows = scaling()
@@ -221,8 +257,8 @@ def main():
     for k, v in command_times().items():
         print(f"  {k:55s} {v:8.3f}")
     if not args.quick:
-        print(f"\nFirst run after installing (numba compiles the JIT kernels once, then caches "
-              f"them): {first_run_compile():.0f} s")
+        print(f"\nFirst run of the API in a fresh process, cold numba cache: "
+              f"{first_run_compile():.1f} s (the ahead-of-time build needs no compiling)")
         engine, rows = long_runs()
         print(f"\nLong runs: 1 h at 1 kHz = 3.6e6 samples x 7 joints (engine alone ~{engine:.1f} s):")
         for fmt, wall, peak, size in rows:

@@ -27,12 +27,20 @@ def _signatures():
     from .core.model import Model
     from .io import kernels as io
 
-    def array(nd, dtype=types.float64):
-        return types.Array(dtype, nd, "A")
+    def array(nd, dtype=types.float64, layout="A"):
+        return types.Array(dtype, nd, layout)
 
+    def model_of(layout):
+        f1, f2, f3 = (array(n, layout=layout) for n in (1, 2, 3))
+        return types.NamedTuple([array(1, types.int64, layout), f3, f2, f1, f2, f3, f1, f1, f1,
+                                 f1, f2], Model)
+
+    # the control kernels reshape their arguments: they take C-contiguous arrays (as the
+    # API passes them); the others any views
     f1, f2, f3 = array(1), array(2), array(3)
+    c1, c2, c3 = (array(n, layout="C") for n in (1, 2, 3))
     i64, f64, void = types.int64, types.float64, types.void
-    model = types.NamedTuple([array(1, i64), f3, f2, f1, f2, f3, f1, f1, f1, f1, f2], Model)
+    model, cmodel = model_of("A"), model_of("C")
 
     @njit
     def build_version():
@@ -44,14 +52,15 @@ def _signatures():
         "ejnea_kernel": (k.ejnea_kernel, i64(model, f1, f2, f2, f2, f2, f2, f2)),
         "motor_kernel": (k.motor_kernel, void(model, f2, f2, f2, f2, f2, f2, f3)),
         "spring_kernel": (k.spring_kernel, void(model, f2, f2)),
-        "crba_kernel": (ck.crba_kernel, void(model, f2, f3)),
-        "ldl_kernel": (ck.ldl_kernel, void(f3, f3, f2)),
-        "ldl_solve_kernel": (ck.ldl_solve_kernel, void(f3, f2, f2, f2)),
-        "link_acc_jerk_kernel": (ck.link_acc_jerk_kernel, void(model, f1, f1, f1, f1, f1, f1, f1)),
-        "fl_torque_kernel": (ck.fl_torque_kernel, void(model, f1, f2, f1, f1, f1, f1, f2, f1)),
-        "plant_kernel": (ck.plant_kernel, void(model, f1, f1, f1, f1)),
-        "rk4_kernel": (ck.rk4_kernel, void(i64, model, f1, model, f1, f2, f1, f3, f2, f3, f2,
-                                           f64, i64, i64, i64, f2, f2)),
+        "crba_kernel": (ck.crba_kernel, void(cmodel, c2, c3)),
+        "ldl_kernel": (ck.ldl_kernel, void(c3, c3, c2)),
+        "ldl_solve_kernel": (ck.ldl_solve_kernel, void(c3, c2, c2, c2)),
+        "link_acc_jerk_kernel": (ck.link_acc_jerk_kernel, void(cmodel, c1, c1, c1, c1, c1, c1,
+                                                               c1)),
+        "fl_torque_kernel": (ck.fl_torque_kernel, void(cmodel, c1, c2, c1, c1, c1, c1, c2, c1)),
+        "plant_kernel": (ck.plant_kernel, void(cmodel, c1, c1, c1, c1)),
+        "rk4_kernel": (ck.rk4_kernel, void(i64, cmodel, c1, cmodel, c1, c2, c1, c3, c2, c3, c2,
+                                           f64, i64, i64, i64, c2, c2)),
         "format_kernel": (io.format_kernel, void(array(2, types.uint64), array(1, types.uint8),
                                                  array(1, i64), array(1, types.uint8),
                                                  array(1, i64))),

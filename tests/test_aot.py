@@ -32,8 +32,9 @@ def installed_aot(tmp_path):
     ejnea_cli is the source tree's, compiled just in time)."""
     import importlib.util
 
-    probe = subprocess.run([sys.executable, "-c", "from ejnea_cli.aot import BUILT; "
-                            "print(BUILT.__file__ if BUILT else '')"], cwd=tmp_path,
+    probe = subprocess.run([sys.executable, "-c", "from ejnea_cli.core import compiled; "
+                            "import ejnea_cli; print(ejnea_cli._aot.__file__ "
+                            "if compiled.AHEAD_OF_TIME else '')"], cwd=tmp_path,
                            capture_output=True, text=True)
     path = probe.stdout.strip()
     if probe.returncode != 0 or not path:
@@ -46,29 +47,50 @@ def installed_aot(tmp_path):
 
 def test_aot_kernels_equal_the_jit_kernels(tmp_path, rng):
     """Random chains with prismatic joints, tip wrenches and polynomial springs, sample
-    counts that fill lanes partly: the two compilations of one source agree to rounding."""
+    counts that fill lanes partly: the two compilations of one source agree to rounding,
+    for every exported kernel."""
     aot = installed_aot(tmp_path)
     worst = 0.0
+
+    def same(a, b):
+        nonlocal worst
+        worst = max(worst, np.abs(a - b).max() / max(np.abs(b).max(), 1e-300))
+
     for N, prismatic, T in [(7, (), 1), (3, (1,), 31), (6, (0, 4), 33), (12, (5,), 100)]:
         r = random_robot(rng, N, prismatic=prismatic)
-        model = (r.joint_type, r.R_tree, r.p_tree, r.mass, r.com, r.inertia, r.gravity,
-                 tip_wrench_in_last_joint(r, rng.normal(size=6)))
+        r = r.replace(spring=np.abs(rng.normal(size=(N, 2))) * 1e3,    # k3, k5 > 0: monotone
+                      F=rng.uniform(0, 1, N))
+        m, w = r.model, tip_wrench_in_last_joint(r, rng.normal(size=6))
         for P in (0, 1, 2):
             Q = rng.uniform(-1.5, 1.5, (T, N, P + 3))
             a, b = np.empty((T, N, P + 1)), np.empty((T, N, P + 1))
-            aot.tau_e_kernel(*model, Q, P, a)
-            kernels.tau_e_kernel(*model, Q, P, b)
-            worst = max(worst, np.abs(a - b).max() / np.abs(b).max())
-        spring = np.abs(rng.normal(size=(N, 2))) * 1e3          # k3, k5 > 0: monotone
+            aot.tau_e_kernel(m, w, Q, P, a)
+            kernels.tau_e_kernel(m, w, Q, P, b)
+            same(a, b)
         x = [rng.uniform(-1, 1, (T, N)) for _ in range(6)]
         a, b = np.empty((5, T, N)), np.empty((5, T, N))
-        aot.motor_layer_kernel(r.B, r.F, r.K, spring, *x, a)
-        kernels.motor_layer_kernel(r.B, r.F, r.K, spring, *x, b)
-        worst = max(worst, np.abs(a - b).max() / np.abs(b).max())
+        aot.motor_kernel(m, *x, a)
+        kernels.motor_kernel(m, *x, b)
+        same(a, b)
         a, b = np.empty((T, N)), np.empty((T, N))               # tau_d (44) in one call
-        aot.ejnea_kernel(*model, r.B, r.F, r.K, spring, *x[:5], a)
-        kernels.ejnea_kernel(*model, r.B, r.F, r.K, spring, *x[:5], b)
-        worst = max(worst, np.abs(a - b).max() / np.abs(b).max())
+        assert aot.ejnea_kernel(m, w, *x[:5], a) == kernels.ejnea_kernel(m, w, *x[:5], b) == -1
+        same(a, b)
+        a, b = np.empty((T, N, N)), np.empty((T, N, N))
+        aot.crba_kernel(m, x[0], a)
+        control_kernels.crba_kernel(m, x[0], b)
+        same(a, b)
+        q, dq, tau_e, dtau_e = (v[0].copy() for v in x[:4])
+        qd = np.ascontiguousarray(rng.uniform(-1, 1, (5, N)))
+        gains = np.ascontiguousarray(np.tile([[1.6e5], [3.2e4], [2.4e3], [80.0]], (1, N)))
+        a, b = np.empty(N), np.empty(N)
+        aot.fl_torque_kernel(m, w, gains, q, dq, tau_e, dtau_e, qd, a)
+        control_kernels.fl_torque_kernel(m, w, gains, q, dq, tau_e, dtau_e, qd, b)
+        same(a, b)
+        state, tau = rng.uniform(-0.1, 0.1, 4 * N), rng.uniform(-1, 1, N)
+        a, b = np.empty(4 * N), np.empty(4 * N)
+        aot.plant_kernel(m, w, state, tau, a)
+        control_kernels.plant_kernel(m, w, state, tau, b)
+        same(a, b)
     assert worst <= 1e-13
 
 

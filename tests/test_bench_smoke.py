@@ -21,7 +21,8 @@ def _bench():
 def test_benchmark_parts_run():
     bench = _bench()
     robot = ejnea_cli.load_robot(LWR)
-    assert all(np.isfinite(v) and v > 0 for v in bench.throughput(robot, T=64).values())
+    rows, _ = bench.api_against_pinocchio(robot, T=64)
+    assert all(np.isfinite(t) and t > 0 for _, t, *_ in rows)
     rows = bench.scaling(rounds=1)
     assert [N for N, *_ in rows] == [7, 14, 28, 56, 112]
     assert all(per_sample > 0 and step > 0 for _, per_sample, step in rows)

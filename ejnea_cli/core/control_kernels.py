@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .kernels import _deflection, _motor, _rz_t, _spring, _tree_t, tau_e_samples
+from .kernels import _entries, _motor, _rz_t, _spring, _tree_t, tau_e_samples
 from .model import PRISMATIC
 
 
@@ -23,8 +23,9 @@ def _motion_transform(R, p, prismatic, q, X):
     c, s = (1.0, 0.0) if prismatic else (np.cos(q), np.sin(q))
     d = q if prismatic else 0.0
     r0, r1, r2 = p[0] + d * R[0, 2], p[1] + d * R[1, 2], p[2] + d * R[2, 2]
+    Rs = _entries(R)
     for b in range(3):                     # column b of E = Rz^T R^T e_b
-        y0, y1, y2 = _tree_t(R, 1.0 if b == 0 else 0.0, 1.0 if b == 1 else 0.0,
+        y0, y1, y2 = _tree_t(Rs, 1.0 if b == 0 else 0.0, 1.0 if b == 1 else 0.0,
                              1.0 if b == 2 else 0.0)
         X[0, b], X[1, b] = _rz_t(c, s, y0, y1)
         X[2, b] = y2
@@ -60,6 +61,8 @@ def crba_kernel(model, Q, M):
     """M(q) for every sample by the Composite Rigid Body Algorithm (Featherstone 6.2).
     Q: (T, N); M: (T, N, N)."""
     T, N = Q.shape
+    jtype, R_tree, p_tree = model.jtype, model.R_tree, model.p_tree   # once, not in loops
+    mass, com, inertia = model.mass, model.com, model.inertia
     X = np.zeros((N, 6, 6))          # ^iX_{i-1}
     Ic = np.zeros((N, 6, 6))         # composite inertia of the subtree at i
     XI = np.zeros((6, 6))
@@ -67,9 +70,8 @@ def crba_kernel(model, Q, M):
     G = np.zeros(6)
     for t in range(T):
         for i in range(N):
-            _motion_transform(model.R_tree[i], model.p_tree[i], model.jtype[i] == PRISMATIC,
-                              Q[t, i], X[i])
-            _spatial_inertia(model.mass[i], model.com[i], model.inertia[i], Ic[i])
+            _motion_transform(R_tree[i], p_tree[i], jtype[i] == PRISMATIC, Q[t, i], X[i])
+            _spatial_inertia(mass[i], com[i], inertia[i], Ic[i])
         for i in range(N - 1, -1, -1):
             if i > 0:               # Ic_{i-1} += X_i^T Ic_i X_i
                 for a in range(6):
@@ -84,7 +86,7 @@ def crba_kernel(model, Q, M):
                         for k in range(6):
                             s += XI[a, k] * X[i, k, b]
                         Ic[i - 1, a, b] += s
-            si = 5 if model.jtype[i] == PRISMATIC else 2
+            si = 5 if jtype[i] == PRISMATIC else 2
             for a in range(6):      # F = Ic_i S_i
                 F[a] = Ic[i, a, si]
             M[t, i, i] = F[si]
@@ -97,7 +99,7 @@ def crba_kernel(model, Q, M):
                     G[a] = s
                 F[:] = G
                 j -= 1
-                sj = 5 if model.jtype[j] == PRISMATIC else 2
+                sj = 5 if jtype[j] == PRISMATIC else 2
                 M[t, i, j] = F[sj]
                 M[t, j, i] = F[sj]
 
@@ -196,8 +198,10 @@ def fl_torque_kernel(model, wrench, gains, q, dq, tau_e, dtau_e, qd, tau):
                + gains[1] * (qd[1] - dq) + gains[0] * (qd[0] - q))
     o = np.empty((N, 3))
     _tau_e_one(model, wrench, c, 2, o)                                  # (45)
+    B, F, K, ks = model.B, model.F, model.K, model.spring
     for i in range(N):                                                  # (42)-(43)
-        tau[i] = _motor(model, i, q[i], dq[i], ddq[i], o[i, 0], o[i, 1], o[i, 2])[3]
+        tau[i] = _motor(B[i], F[i], K[i], ks[i], q[i], dq[i], ddq[i], o[i, 0], o[i, 1],
+                        o[i, 2])[3]
 
 
 # ---- the plant (4a)-(4b) and its integration -------------------------------------------
@@ -211,8 +215,9 @@ def plant_kernel(model, wrench, x, tau, dx):
     N = tau.shape[0]
     q, th, dq, dth = x[:N], x[N:2 * N], x[2 * N:3 * N], x[3 * N:]
     tau_e = np.empty(N)
+    K, ks = model.K, model.spring
     for i in range(N):
-        tau_e[i] = _spring(model.K[i], model.spring[i], th[i] - q[i])[0]
+        tau_e[i] = _spring(K[i], ks[i], th[i] - q[i])[0]
     M = np.empty((1, N, N))
     crba_kernel(model, q.reshape((1, N)), M)
     L, D = np.empty((N, N)), np.empty(N)
@@ -236,8 +241,9 @@ def _torque(mode, ctrl, wrench, plant, gains, x, qd, tau_ff, tau):
     N = tau.shape[0]
     q, th, dq, dth = x[:N], x[N:2 * N], x[2 * N:3 * N], x[3 * N:]
     tau_e, dtau_e = np.empty(N), np.empty(N)
+    K, ks = plant.K, plant.spring
     for i in range(N):                                        # sensed from the plant
-        p, d1, _d2 = _spring(plant.K[i], plant.spring[i], th[i] - q[i])
+        p, d1, _d2 = _spring(K[i], ks[i], th[i] - q[i])
         tau_e[i], dtau_e[i] = p, d1 * (dth[i] - dq[i])
     fl_torque_kernel(ctrl, wrench, gains, q, dq, tau_e, dtau_e, qd, tau)
 

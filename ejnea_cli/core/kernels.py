@@ -34,18 +34,18 @@ Glossary (seed symbol: name here, each a derivative sequence of body i):
 
 Equations and where they are (the table `EQUATIONS` below lists them all):
     (17)-(20)  w_i  = E_i w_{i-1} + theta_i' z;  al_i = E_i al_{i-1} + theta_i'' z
-                      + (E_i w_{i-1}) x theta_i' z                       `_forward_step`
+                      + (E_i w_{i-1}) x theta_i' z                       `_blocks`
     (21), (23), (25)  a_i = E_i [a_{i-1} + al_{i-1} x r_i + w_{i-1} x (w_{i-1} x r_i)]
-                      + d_i'' z + 2 w_i x d_i' z                         `_forward_step`
-    (22), (24), (26)  a_ci = a_i + al_i x p_ci + w_i x (w_i x p_ci)      `_forward_step`
-    (27)-(29)  F_i = m_i a_ci                                            `_forward_step`
-    (30)-(32)  N_i = I_i al_i + w_i x (I_i w_i)                          `_forward_step`
-    (33)-(35)  f_i = E_{i+1}^T f_{i+1} + F_i                             `_backward_step`
+                      + d_i'' z + 2 w_i x d_i' z                         `_blocks`
+    (22), (24), (26)  a_ci = a_i + al_i x p_ci + w_i x (w_i x p_ci)      `_blocks`
+    (27)-(29)  F_i = m_i a_ci                                            `_blocks`
+    (30)-(32)  N_i = I_i al_i + w_i x (I_i w_i)                          `_blocks`
+    (33)-(35)  f_i = E_{i+1}^T f_{i+1} + F_i                             `_blocks`
     (36)-(38)  n_i = E_{i+1}^T n_{i+1} + r_{i+1} x E_{i+1}^T f_{i+1} + p_ci x F_i + N_i
-    (39)-(41)  tau_e,i = n_i . z (revolute) | f_i . z (prismatic)        `_backward_step`
+    (39)-(41)  tau_e,i = n_i . z (revolute) | f_i . z (prismatic)        `_blocks`
     (42)-(43)  theta_m'' = q'' + phi'';  tau = B theta_m'' + F theta_m' + tau_e   `_motor`
     (44)       tau_d = EJNEA(q_d, ..., q_d'''')                          `ejnea_kernel`
-    (45)-(52)  the control step                                          `_fl_torque`
+    (45)-(52)  the control step               `control_kernels.fl_torque_kernel`
 
 (22) is read as corrected in the seed's errata (the transcription mixes in the jerk
 terms of (23)).  The seed's derived equations (19)-(20), (23)-(26), (28)-(29), (31)-(32),
@@ -53,8 +53,6 @@ terms of (23)).  The seed's derived equations (19)-(20), (23)-(26), (28)-(29), (
 derivatives of E_i come from those of cos(theta_i) and sin(theta_i).
 """
 from __future__ import annotations
-
-from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -64,67 +62,60 @@ from .model import PRISMATIC
 
 # Where each of the seed's equations is computed: number -> (function, what).
 EQUATIONS = {
-    17: ("_forward_step", "angular velocity w_i = E_i w_{i-1} + theta_i' z"),
-    18: ("_forward_step", "angular acceleration al_i (order 0 of al; order 1 of w)"),
-    19: ("_forward_step", "angular jerk: order 1 of al, order 2 of w"),
-    20: ("_forward_step", "angular snap: order 2 of al"),
-    21: ("_forward_step", "linear acceleration a_i (order 0 of a)"),
-    22: ("_forward_step", "CoM acceleration a_ci (order 0 of F / m_i), as corrected"),
-    23: ("_forward_step", "linear jerk: order 1 of a"),
-    24: ("_forward_step", "CoM jerk: order 1 of F / m_i"),
-    25: ("_forward_step", "linear snap: order 2 of a"),
-    26: ("_forward_step", "CoM snap: order 2 of F / m_i"),
-    27: ("_forward_step", "F_i = m_i a_ci (order 0 of F)"),
-    28: ("_forward_step", "F_i': order 1 of F"),
-    29: ("_forward_step", "F_i'': order 2 of F"),
-    30: ("_forward_step", "N_i = I_i al_i + w_i x (I_i w_i) (order 0 of Nm)"),
-    31: ("_forward_step", "N_i': order 1 of Nm"),
-    32: ("_forward_step", "N_i'': order 2 of Nm"),
-    33: ("_backward_step", "f_i = E_{i+1}^T f_{i+1} + F_i (order 0 of f)"),
-    34: ("_backward_step", "f_i': order 1 of f"),
-    35: ("_backward_step", "f_i'': order 2 of f"),
-    36: ("_backward_step", "n_i = E^T n_{i+1} + r_{i+1} x E^T f_{i+1} + p_ci x F_i + N_i"),
-    37: ("_backward_step", "n_i': order 1 of n"),
-    38: ("_backward_step", "n_i'': order 2 of n"),
-    39: ("_backward_step", "tau_e,i = z . n_i | z . f_i (order 0)"),
-    40: ("_backward_step", "tau_e,i': order 1"),
-    41: ("_backward_step", "tau_e,i'': order 2"),
+    17: ("_blocks", "angular velocity w_i = E_i w_{i-1} + theta_i' z"),
+    18: ("_blocks", "angular acceleration al_i (order 0 of al; order 1 of w)"),
+    19: ("_blocks", "angular jerk: order 1 of al, order 2 of w"),
+    20: ("_blocks", "angular snap: order 2 of al"),
+    21: ("_blocks", "linear acceleration a_i (order 0 of a)"),
+    22: ("_blocks", "CoM acceleration a_ci (order 0 of F / m_i), as corrected"),
+    23: ("_blocks", "linear jerk: order 1 of a"),
+    24: ("_blocks", "CoM jerk: order 1 of F / m_i"),
+    25: ("_blocks", "linear snap: order 2 of a"),
+    26: ("_blocks", "CoM snap: order 2 of F / m_i"),
+    27: ("_blocks", "F_i = m_i a_ci (order 0 of F)"),
+    28: ("_blocks", "F_i': order 1 of F"),
+    29: ("_blocks", "F_i'': order 2 of F"),
+    30: ("_blocks", "N_i = I_i al_i + w_i x (I_i w_i) (order 0 of Nm)"),
+    31: ("_blocks", "N_i': order 1 of Nm"),
+    32: ("_blocks", "N_i'': order 2 of Nm"),
+    33: ("_blocks", "f_i = E_{i+1}^T f_{i+1} + F_i (order 0 of f)"),
+    34: ("_blocks", "f_i': order 1 of f"),
+    35: ("_blocks", "f_i'': order 2 of f"),
+    36: ("_blocks", "n_i = E^T n_{i+1} + r_{i+1} x E^T f_{i+1} + p_ci x F_i + N_i"),
+    37: ("_blocks", "n_i': order 1 of n"),
+    38: ("_blocks", "n_i'': order 2 of n"),
+    39: ("_blocks", "tau_e,i = z . n_i | z . f_i (order 0)"),
+    40: ("_blocks", "tau_e,i': order 1"),
+    41: ("_blocks", "tau_e,i'': order 2"),
     42: ("_motor", "theta_m'' = q'' + phi''  (phi'' = tau_e'' / K for a linear spring)"),
     43: ("_motor", "tau = B theta_m'' + F theta_m' + tau_e"),
     44: ("ejnea_kernel", "tau_d = EJNEA(q_d, q_d', q_d'', q_d''', q_d'''')"),
-    45: ("_fl_torque", "tau = EJNEA(q, q', q'', q''', v)"),
-    46: ("_link_acc_jerk", "A = M(q) by the CRBA, factored A = L D L^T"),
-    47: ("_link_acc_jerk", "b1 = tau_e - n(q, q')"),
-    48: ("_link_acc_jerk", "b2 = tau_e' - (M' q' + n')"),
-    49: ("_link_acc_jerk", "A q'' = b1"),
-    50: ("_link_acc_jerk", "A q''' = b2"),
-    51: ("_link_acc_jerk", "b1 = tau_e - EJNEA_2^*(q, q', 0)"),
-    52: ("_link_acc_jerk", "b2 = tau_e' - EJNEA_3^*(q, q', q'', 0)"),
+    45: ("fl_torque_kernel", "tau = EJNEA(q, q', q'', q''', v)"),
+    46: ("link_acc_jerk_kernel", "A = M(q) by the CRBA, factored A = L D L^T"),
+    47: ("link_acc_jerk_kernel", "b1 = tau_e - n(q, q')"),
+    48: ("link_acc_jerk_kernel", "b2 = tau_e' - (M' q' + n')"),
+    49: ("link_acc_jerk_kernel", "A q'' = b1"),
+    50: ("link_acc_jerk_kernel", "A q''' = b2"),
+    51: ("link_acc_jerk_kernel", "b1 = tau_e - EJNEA_2^*(q, q', 0)"),
+    52: ("link_acc_jerk_kernel", "b2 = tau_e' - EJNEA_3^*(q, q', q'', 0)"),
 }
 
 STRETCH = 4 * LANES   # samples that ejnea_kernel takes through the recursion at a time
 
 
-class Body(NamedTuple):
-    """The derivative sequences of one body, views of a block's work array: each
-    (K, 3, lanes), order k = derivative k."""
-    w: np.ndarray       # angular velocity omega (17)-(19)
-    al: np.ndarray      # angular acceleration gamma (18)-(20)
-    a: np.ndarray       # linear acceleration of the origin (21), (23), (25)
-    F: np.ndarray       # m a_c (27)-(29)
-    Nm: np.ndarray      # I al + w x (I w) (30)-(32)
-    r: np.ndarray       # r_i, origin of this body in its parent (moves if prismatic)
-    f: np.ndarray       # force on this body from its parent (33)-(35)
-    n: np.ndarray       # moment on this body from its parent, about its origin (36)-(38)
-    t1: np.ndarray      # scratch
-    t2: np.ndarray      # scratch
-
-
-# The work array of a block is (N+1, len(Body), K, 3, lanes): body 0 is the base.  Its
-# shape is a compile-time constant apart from N, so the distance between any two
-# sequences a helper touches is a constant: the compiler then knows they do not overlap
-# and vectorises over the lanes without run-time checks.
-SEQUENCES = len(Body._fields)
+# The work array of a block, S[body, sequence] = one derivative sequence (K, 3, lanes) of
+# one body, order k = derivative k (body 0 is the base, body i+1 moves with joint i):
+W, AL, A = 0, 1, 2    # angular velocity omega (17)-(19), acceleration gamma (18)-(20),
+                      # linear acceleration of the origin (21), (23), (25)
+F, NM = 3, 4          # m a_c (27)-(29) and I al + w x (I w) (30)-(32)
+R = 5                 # r_i, this body's origin in its parent (it moves if prismatic)
+FW, NW = 6, 7         # force and moment on this body from its parent (33)-(38)
+T1, T2 = 8, 9         # scratch
+SEQUENCES = 10
+# Each step takes the views it needs by these names, once per body.  The array's shape
+# is a compile-time constant apart from N, so the distance between any two sequences a
+# helper touches is a constant: the compiler then knows they do not overlap and
+# vectorises over the lanes without run-time checks.
 
 _BINOM = np.array([[1.0, 0.0, 0.0, 0.0],
                    [1.0, 1.0, 0.0, 0.0],
@@ -138,19 +129,26 @@ _BINOM = np.array([[1.0, 0.0, 0.0, 0.0],
 # blocks of its 6x6 motion transform.
 
 @njit(cache=True, forceinline=True)
+def _entries(M):
+    """The nine entries of a 3x3 matrix, row by row, as scalars: loaded once before a
+    loop that stores into the work array (which the compiler cannot tell apart from M)."""
+    return M[0, 0], M[0, 1], M[0, 2], M[1, 0], M[1, 1], M[1, 2], M[2, 0], M[2, 1], M[2, 2]
+
+
+@njit(cache=True, forceinline=True)
 def _tree_t(R, x0, x1, x2):
-    """R_tree^T x."""
-    return (R[0, 0] * x0 + R[1, 0] * x1 + R[2, 0] * x2,
-            R[0, 1] * x0 + R[1, 1] * x1 + R[2, 1] * x2,
-            R[0, 2] * x0 + R[1, 2] * x1 + R[2, 2] * x2)
+    """R_tree^T x, R the entries of R_tree (see `_entries`)."""
+    return (R[0] * x0 + R[3] * x1 + R[6] * x2,
+            R[1] * x0 + R[4] * x1 + R[7] * x2,
+            R[2] * x0 + R[5] * x1 + R[8] * x2)
 
 
 @njit(cache=True, forceinline=True)
 def _tree(R, x0, x1, x2):
-    """R_tree x."""
-    return (R[0, 0] * x0 + R[0, 1] * x1 + R[0, 2] * x2,
-            R[1, 0] * x0 + R[1, 1] * x1 + R[1, 2] * x2,
-            R[2, 0] * x0 + R[2, 1] * x1 + R[2, 2] * x2)
+    """R_tree x, R the entries of R_tree (see `_entries`)."""
+    return (R[0] * x0 + R[1] * x1 + R[2] * x2,
+            R[3] * x0 + R[4] * x1 + R[5] * x2,
+            R[6] * x0 + R[7] * x1 + R[8] * x2)
 
 
 @njit(cache=True, forceinline=True)
@@ -172,6 +170,7 @@ def _rz(c, s, y0, y1):
 def _to_child(R, cs, x, out, K, L):
     """out = E x, E = Rz(theta)^T R^T; cs (2, K, lanes): cos theta, sin theta and their
     derivatives."""
+    R = _entries(R)
     for l in range(L):
         for k in range(K):
             o0 = o1 = 0.0
@@ -183,12 +182,13 @@ def _to_child(R, cs, x, out, K, L):
                 o1 += b * z1
             out[k, 0, l] = o0
             out[k, 1, l] = o1
-            out[k, 2, l] = R[0, 2] * x[k, 0, l] + R[1, 2] * x[k, 1, l] + R[2, 2] * x[k, 2, l]
+            out[k, 2, l] = _tree_t(R, x[k, 0, l], x[k, 1, l], x[k, 2, l])[2]
 
 
 @njit(cache=True, inline="always")
 def _to_parent(R, cs, x, out, K, L):
     """out = E^T x = R Rz(theta) x."""
+    R = _entries(R)
     for l in range(L):
         for k in range(K):
             y0 = y1 = 0.0
@@ -230,27 +230,28 @@ def _cross_c(a, c, out, K, L, sign):
 
 
 @njit(cache=True, inline="always")
-def _cross_z(a, rate, scale, out, K, L):
-    """out += scale * a x (rate z), rate (K+, lanes) a joint rate sequence (Leibniz)."""
+def _joint_rates(w, al, a, th, d, K, L):
+    """The joint's own terms: w += theta' z (17); al += theta'' z + w x theta' z (18),
+    w being already E w_{i-1} + theta' z, so that w x theta' z = (E w_{i-1}) x theta' z;
+    a += d'' z + 2 w x d' z (21).  th, d: theta, d and their derivatives (K+2, lanes)."""
     for l in range(L):
         for k in range(K):
+            w[k, 2, l] += th[k + 1, l]
+            al[k, 2, l] += th[k + 2, l]
+            a[k, 2, l] += d[k + 2, l]
             for j in range(k + 1):
-                b = scale * _BINOM[k, j] * rate[k - j, l]
-                out[k, 0, l] += b * a[j, 1, l]
-                out[k, 1, l] -= b * a[j, 0, l]
-
-
-@njit(cache=True, forceinline=True)
-def _add_z(out, rate, K, L):
-    """out += rate z."""
-    for l in range(L):
-        for k in range(K):
-            out[k, 2, l] += rate[k, l]
+                b = _BINOM[k, j]
+                bt, bd = b * th[k - j + 1, l], 2.0 * b * d[k - j + 1, l]
+                al[k, 0, l] += bt * w[j, 1, l]
+                al[k, 1, l] -= bt * w[j, 0, l]
+                a[k, 0, l] += bd * w[j, 1, l]
+                a[k, 1, l] -= bd * w[j, 0, l]
 
 
 @njit(cache=True, forceinline=True)
 def _times(I, x, out, K, L):
     """out = I x, I a constant 3x3."""
+    I = _entries(I)
     for l in range(L):
         for k in range(K):
             out[k, 0, l], out[k, 1, l], out[k, 2, l] = _tree(I, x[k, 0, l], x[k, 1, l], x[k, 2, l])
@@ -299,12 +300,6 @@ def _zero(out, K, L):
                 out[k, e, l] = 0.0
 
 
-@njit(cache=True, forceinline=True)
-def _body(S, i):
-    return Body(S[i, 0], S[i, 1], S[i, 2], S[i, 3], S[i, 4], S[i, 5], S[i, 6], S[i, 7],
-                S[i, 8], S[i, 9])
-
-
 # ---- EJNEA: the forward and the backward step of one body -----------------------------
 
 @njit(cache=True, inline="always")
@@ -328,99 +323,86 @@ def _joint_motion(prismatic, Q, lo, i, qd, cs, K, L):
                 s[k + 1, l] += b * th[k - j + 1, l] * c[j, l]
 
 
-@njit(cache=True, inline="always")
-def _forward_step(model, i, p, b, th, d, cs, K, L):
-    """Body b = i+1 (joint i) from its parent p: (17)-(32).  th, d (K+2, lanes): theta
-    and d of the joint and their derivatives."""
-    R, m, c, I = model.R_tree[i], model.mass[i], model.com[i], model.inertia[i]
-    prismatic = model.jtype[i] == PRISMATIC
-    # the parent's side of (21): t2 = a_{i-1} + al_{i-1} x r_i + w_{i-1} x (w_{i-1} x r_i)
-    _zero(b.t1, K, L)
-    _copy(p.a, b.t2, K, L)
-    if prismatic:                                   # r_i = p_tree + d_i R_tree z moves
-        for e in range(3):
-            for l in range(L):
-                for k in range(K):
-                    b.r[k, e, l] = R[e, 2] * d[k, l] + (model.p_tree[i, e] if k == 0 else 0.0)
-        _cross(p.w, b.r, b.t1, K, L)                              # w x r
-        _cross(p.al, b.r, b.t2, K, L)                             # + al x r
-    else:
-        _cross_c(p.w, model.p_tree[i], b.t1, K, L, 1.0)
-        _cross_c(p.al, model.p_tree[i], b.t2, K, L, 1.0)
-    _cross(p.w, b.t1, b.t2, K, L)                                 # + w x (w x r)
-    _to_child(R, cs, p.w, b.w, K, L); _add_z(b.w, th[1:], K, L)                 # (17)-(19)
-    _to_child(R, cs, p.al, b.al, K, L); _add_z(b.al, th[2:], K, L)              # (18)-(20)
-    _cross_z(b.w, th[1:], 1.0, b.al, K, L)     # + (E w_{i-1}) x theta' z = w_i x theta' z
-    _to_child(R, cs, b.t2, b.a, K, L); _add_z(b.a, d[2:], K, L)                 # (21)
-    _cross_z(b.w, d[1:], 2.0, b.a, K, L)                          # + 2 w_i x d' z (23, 25)
-    # (22), (24), (26): a_c = a + al x p_c + w x (w x p_c), then F = m a_c (27)-(29)
-    _zero(b.t1, K, L)
-    _cross_c(b.w, c, b.t1, K, L, 1.0)                             # w x p_c
-    _copy(b.a, b.F, K, L)
-    _cross_c(b.al, c, b.F, K, L, 1.0)
-    _cross(b.w, b.t1, b.F, K, L)
-    _scale(b.F, m, K, L)                                                        # (27)-(29)
-    _times(I, b.al, b.Nm, K, L); _times(I, b.w, b.t1, K, L)
-    _cross(b.w, b.t1, b.Nm, K, L)                                               # (30)-(32)
-
-
-@njit(cache=True, inline="always")
-def _backward_step(model, i, b, child, cs_child, f_tip, n_tip, out_tau, K, L):
-    """The wrench on body b = i+1 (joint i) from its parent, (33)-(38), and the joint's
-    tau_e and derivatives (39)-(41) into out_tau (K, lanes).  child: body i+2 (None at
-    the tip, where f_{N+1}, n_{N+1} are the wrench the tip exerts, in frame N)."""
-    N = model.jtype.shape[0]
-    c = model.com[i]
-    if i == N - 1:
-        _constant(b.f, f_tip, K, L)
-        _constant(b.n, n_tip, K, L)
-    else:
-        R = model.R_tree[i + 1]
-        _to_parent(R, cs_child, child.f, b.f, K, L)                # E^T f_{i+1}
-        _to_parent(R, cs_child, child.n, b.n, K, L)                # E^T n_{i+1}
-        if model.jtype[i + 1] == PRISMATIC:
-            _cross(child.r, b.f, b.n, K, L)                        # + r_{i+1} x E^T f_{i+1}
-        else:
-            _cross_c(b.f, model.p_tree[i + 1], b.n, K, L, -1.0)
-    _add(b.F, b.f, K, L)                                                        # (33)-(35)
-    _add(b.Nm, b.n, K, L)
-    _cross_c(b.F, c, b.n, K, L, -1.0)                              # + p_c x F   (36)-(38)
-    side = b.f if model.jtype[i] == PRISMATIC else b.n
-    for k in range(K):
-        for l in range(L):
-            out_tau[k, l] = side[k, 2, l]                                       # (39)-(41)
-
-
 @njit(cache=True)
 def _blocks(model, wrench, Q, K, lanes, out):
     """tau_e and its derivatives up to order K-1 for every sample of Q (T, N, K+2: q and
     its derivatives) into out (T, N, K), in blocks of `lanes` samples.  K and lanes are
     compile-time constants (numba compiles one version of each), so the work arrays
-    have constant strides."""
+    have constant strides.
+
+    One loop over the bodies is the forward step (17)-(32), one the backward step
+    (33)-(41).  They are written here, in one function, over views of the work array
+    taken by name (a step of its own would take them again, and the compiler does not
+    remove the reference counting of so many views: it costs more than the arithmetic)."""
     T, N = Q.shape[0], Q.shape[1]
+    jtype, R_tree, p_tree = model.jtype, model.R_tree, model.p_tree   # once, not in loops
+    mass, com, inertia = model.mass, model.com, model.inertia
     S = np.empty((N + 1, SEQUENCES, K, 3, lanes))      # the bodies' sequences, 0 the base
-    QD = np.empty((N, 2, K + 2, lanes))                # theta, d of each joint
+    TD = np.empty((N, 2, K + 2, lanes))                # theta, d of each joint
     CS = np.empty((N, 2, K, lanes))                    # cos, sin theta of each joint
-    tau = np.empty((K, lanes))
     f_tip, n_tip, minus_g = wrench[:3], wrench[3:], -model.gravity
-    base = _body(S, 0)
     for lo in range(0, T, lanes):
         L = 1 if lanes == 1 else min(lanes, T - lo)      # one lane: a constant, no loops
-        _zero(base.w, K, L)
-        _zero(base.al, K, L)
-        _constant(base.a, minus_g, K, L)                                 # a_0 = -g
+        _zero(S[0, W], K, L)
+        _zero(S[0, AL], K, L)
+        _constant(S[0, A], minus_g, K, L)                                # a_0 = -g
         for i in range(N):
-            _joint_motion(model.jtype[i] == PRISMATIC, Q, lo, i, QD[i], CS[i], K, L)
-        for i in range(N):                                # forward, base to tip
-            _forward_step(model, i, _body(S, i), _body(S, i + 1), QD[i, 0], QD[i, 1], CS[i],
-                          K, L)
-        for i in range(N - 1, -1, -1):                    # backward, tip to base
-            j = min(i + 2, N)                             # the child (unused at the tip)
-            _backward_step(model, i, _body(S, i + 1), _body(S, j), CS[min(i + 1, N - 1)],
-                           f_tip, n_tip, tau, K, L)
+            _joint_motion(jtype[i] == PRISMATIC, Q, lo, i, TD[i], CS[i], K, L)
+        # ---- the forward step, base to tip: body i+1 (joint i) from body i ----------------
+        for i in range(N):
+            th, d, cs = TD[i, 0], TD[i, 1], CS[i]
+            w_p, al_p, a_p = S[i, W], S[i, AL], S[i, A]                 # the parent
+            w, al, a, r = S[i + 1, W], S[i + 1, AL], S[i + 1, A], S[i + 1, R]
+            f_m, n_m, t1, t2 = S[i + 1, F], S[i + 1, NM], S[i + 1, T1], S[i + 1, T2]
+            # the parent's side of (21): t2 = a_{i-1} + al_{i-1} x r_i + w_{i-1} x (w_{i-1} x r_i)
+            _zero(t1, K, L)
+            _copy(a_p, t2, K, L)
+            if jtype[i] == PRISMATIC:                     # r_i = p_tree + d_i R_tree z moves
+                for e in range(3):
+                    rz, pe = R_tree[i, e, 2], p_tree[i, e]
+                    for l in range(L):
+                        for k in range(K):
+                            r[k, e, l] = rz * d[k, l] + (pe if k == 0 else 0.0)
+                _cross(w_p, r, t1, K, L)
+                _cross(al_p, r, t2, K, L)
+            else:
+                _cross_c(w_p, p_tree[i], t1, K, L, 1.0)
+                _cross_c(al_p, p_tree[i], t2, K, L, 1.0)
+            _cross(w_p, t1, t2, K, L)
+            _to_child(R_tree[i], cs, t2, a, K, L)                   # a_i = E_i (...)  (21)
+            _to_child(R_tree[i], cs, w_p, w, K, L)                  # w_i = E_i w_{i-1}  (17)
+            _to_child(R_tree[i], cs, al_p, al, K, L)                # al_i = E_i al_{i-1}  (18)
+            _joint_rates(w, al, a, th, d, K, L)      # + the joint's terms (17)-(21), (23), (25)
+            _zero(t1, K, L)                           # a_c = a + al x p_c + w x (w x p_c) (22)
+            _cross_c(w, com[i], t1, K, L, 1.0)
+            _copy(a, f_m, K, L)
+            _cross_c(al, com[i], f_m, K, L, 1.0)
+            _cross(w, t1, f_m, K, L)                                        # (24), (26)
+            _scale(f_m, mass[i], K, L)                              # F = m a_c  (27)-(29)
+            _times(inertia[i], al, n_m, K, L)                # N = I al + w x (I w)  (30)
+            _times(inertia[i], w, t1, K, L)
+            _cross(w, t1, n_m, K, L)                                        # (31), (32)
+        # ---- the backward step, tip to base: the wrench on body i+1 from body i ----------
+        for i in range(N - 1, -1, -1):
+            f, n, f_m, n_m = S[i + 1, FW], S[i + 1, NW], S[i + 1, F], S[i + 1, NM]
+            if i == N - 1:              # f_{N+1}, n_{N+1}: what the tip exerts, in frame N
+                _constant(f, f_tip, K, L)
+                _constant(n, n_tip, K, L)
+            else:
+                cs = CS[i + 1]
+                _to_parent(R_tree[i + 1], cs, S[i + 2, FW], f, K, L)        # E^T f_{i+1}
+                _to_parent(R_tree[i + 1], cs, S[i + 2, NW], n, K, L)        # E^T n_{i+1}
+                if jtype[i + 1] == PRISMATIC:                   # + r_{i+1} x E^T f_{i+1}
+                    _cross(S[i + 2, R], f, n, K, L)
+                else:
+                    _cross_c(f, p_tree[i + 1], n, K, L, -1.0)
+            _add(f_m, f, K, L)                                      # f = ... + F  (33)-(35)
+            _add(n_m, n, K, L)                                      # n = ... + N  (36)
+            _cross_c(f_m, com[i], n, K, L, -1.0)                    # + p_c x F  (37), (38)
+            side = f if jtype[i] == PRISMATIC else n
             for k in range(K):
                 for l in range(L):
-                    out[lo + l, i, k] = tau[k, l]
+                    out[lo + l, i, k] = side[k, 2, l]    # tau_e = z . n | z . f  (39)-(41)
 
 
 @njit(cache=True)
@@ -505,12 +487,13 @@ def _deflection(k1, ks, tau_e, dtau_e, ddtau_e):
 
 
 @njit(cache=True, inline="always")
-def _motor(model, i, q, dq, ddq, tau_e, dtau_e, ddtau_e):
-    """theta_m, theta_m', theta_m'' (9, 42), tau (10, 43) and phi of joint i."""
-    phi, dphi, ddphi = _deflection(model.K[i], model.spring[i], tau_e, dtau_e, ddtau_e)
+def _motor(B, F, k1, ks, q, dq, ddq, tau_e, dtau_e, ddtau_e):
+    """theta_m, theta_m', theta_m'' (9, 42), tau (10, 43) and phi of one joint, whose
+    drive has the inertia B, friction F and spring k1, ks (see `_spring`)."""
+    phi, dphi, ddphi = _deflection(k1, ks, tau_e, dtau_e, ddtau_e)
     dtheta_m = dq + dphi
     ddtheta_m = ddq + ddphi                                                     # (42)
-    tau = model.B[i] * ddtheta_m + model.F[i] * dtheta_m + tau_e                # (43)
+    tau = B * ddtheta_m + F * dtheta_m + tau_e                                  # (43)
     return q + phi, dtheta_m, ddtheta_m, tau, phi
 
 
@@ -518,10 +501,11 @@ def _motor(model, i, q, dq, ddq, tau_e, dtau_e, ddtau_e):
 def motor_kernel(model, q, dq, ddq, tau_e, dtau_e, ddtau_e, out):
     """out[0..4] = theta_m, theta_m', theta_m'', tau, phi for (T, N) series."""
     T, N = q.shape
+    B, F, K, ks = model.B, model.F, model.K, model.spring
     for t in range(T):
         for i in range(N):
-            th, dth, ddth, tau, phi = _motor(model, i, q[t, i], dq[t, i], ddq[t, i],
-                                             tau_e[t, i], dtau_e[t, i], ddtau_e[t, i])
+            th, dth, ddth, tau, phi = _motor(B[i], F[i], K[i], ks[i], q[t, i], dq[t, i],
+                                             ddq[t, i], tau_e[t, i], dtau_e[t, i], ddtau_e[t, i])
             out[0, t, i], out[1, t, i], out[2, t, i], out[3, t, i] = th, dth, ddth, tau
             out[4, t, i] = phi
 
@@ -530,9 +514,19 @@ def motor_kernel(model, q, dq, ddq, tau_e, dtau_e, ddtau_e, out):
 def spring_kernel(model, phi, out):
     """out = psi(phi) = K phi + k3 phi^3 + ... for deflections phi (T, N)."""
     T, N = phi.shape
+    K, ks = model.K, model.spring
     for t in range(T):
         for i in range(N):
-            out[t, i] = _spring(model.K[i], model.spring[i], phi[t, i])[0]
+            out[t, i] = _spring(K[i], ks[i], phi[t, i])[0]
+
+
+@njit(cache=True, inline="always")
+def _finite(x):
+    for t in range(x.shape[0]):
+        for i in range(x.shape[1]):
+            if not np.isfinite(x[t, i]):
+                return False
+    return True
 
 
 @njit(cache=True, nogil=True)
@@ -543,25 +537,28 @@ def ejnea_kernel(model, wrench, q, dq, ddq, d3q, d4q, tau):
     0..4 of an input that holds a value that is not finite (tau is then not
     computed)."""
     T, N = q.shape
-    for t in range(T):
-        for i in range(N):
-            for k, x in enumerate((q, dq, ddq, d3q, d4q)):
-                if not np.isfinite(x[t, i]):
-                    return k
+    B, F, K, ks = model.B, model.F, model.K, model.spring
     Q = np.empty((min(T, STRETCH), N, 5))
     e = np.empty((min(T, STRETCH), N, 3))
     for lo in range(0, T, STRETCH):
         n = min(STRETCH, T - lo)
+        probe = 0.0                       # x * 0 is nan for an inf or a nan, else 0
         for t in range(n):
             for i in range(N):
                 Q[t, i, 0], Q[t, i, 1], Q[t, i, 2] = q[lo + t, i], dq[lo + t, i], ddq[lo + t, i]
                 Q[t, i, 3], Q[t, i, 4] = d3q[lo + t, i], d4q[lo + t, i]
+                probe += (Q[t, i, 0] + Q[t, i, 1] + Q[t, i, 2] + Q[t, i, 3] + Q[t, i, 4]) * 0.0
+        if probe != 0.0:
+            for k, x in enumerate((q, dq, ddq, d3q, d4q)):
+                if not _finite(x):
+                    return k
         if T == 1:
             _blocks(model, wrench, Q, 3, 1, e)
         else:
             _blocks(model, wrench, Q[:n], 3, LANES, e[:n])
         for t in range(n):
             for i in range(N):
-                tau[lo + t, i] = _motor(model, i, q[lo + t, i], dq[lo + t, i], ddq[lo + t, i],
-                                        e[t, i, 0], e[t, i, 1], e[t, i, 2])[3]  # (42)-(43)
+                tau[lo + t, i] = _motor(B[i], F[i], K[i], ks[i], q[lo + t, i], dq[lo + t, i],
+                                        ddq[lo + t, i], e[t, i, 0], e[t, i, 1],
+                                        e[t, i, 2])[3]                          # (42)-(43)
     return -1

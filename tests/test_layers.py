@@ -1,0 +1,108 @@
+"""The shape of the code: one-way layers (core <- io <- app) with no import cycles, every
+seed equation findable by its number, compiled kernels imported by name."""
+import ast
+import re
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parents[1] / "ejnea_cli"
+# rank of each layer: a module may import only from its own layer or lower ones
+RANKS = {"_aot": 0, "core": 1, "io": 2, "app": 3}
+FACADES = {"ejnea_cli", "ejnea_cli.__main__", "ejnea_cli.control", "ejnea_cli.aot"}
+
+
+def _modules():
+    return {".".join(("ejnea_cli",) + p.relative_to(PACKAGE).with_suffix("").parts)
+            .removesuffix(".__init__"): p for p in PACKAGE.rglob("*.py")}
+
+
+def _imports(name, path):
+    """The ejnea_cli modules that `name` imports, wherever in the file (also inside
+    functions), resolved to module names."""
+    pkg = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = pkg.split(".")[: len(pkg.split(".")) - node.level + 1]
+                mod = ".".join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ""
+            if mod.startswith("ejnea_cli"):
+                if node.module:            # `from .. import x` imports x, not the package
+                    found.add(mod)
+                found.update(f"{mod}.{a.name}" for a in node.names)   # `from . import x`
+        elif isinstance(node, ast.Import):
+            found.update(a.name for a in node.names if a.name.startswith("ejnea_cli"))
+    modules = _modules()
+    return {m for m in found if m in modules or m == "ejnea_cli._aot"} - {name}
+
+
+def _layer(name):
+    parts = name.split(".")
+    return RANKS.get(parts[1]) if len(parts) > 1 else None
+
+
+GRAPH = {name: _imports(name, path) for name, path in _modules().items()}
+
+
+@pytest.mark.parametrize("name", sorted(n for n in GRAPH if n not in FACADES))
+def test_no_module_imports_from_a_higher_layer(name):
+    own = _layer(name)
+    assert own is not None, f"{name} is in no layer (core, io, app)"
+    upward = sorted(m for m in GRAPH[name] if _layer(m) is None or _layer(m) > own)
+    assert not upward, f"{name} imports from a higher layer: {upward}"
+
+
+def test_the_import_graph_has_no_cycle():
+    state = {}
+
+    def visit(n, path):
+        state[n] = "open"
+        for m in sorted(GRAPH.get(n, ())):
+            if state.get(m) == "open":
+                raise AssertionError("import cycle: " + " -> ".join(path + [n, m]))
+            if m not in state:
+                visit(m, path + [n])
+        state[n] = "done"
+
+    for n in sorted(GRAPH):
+        if n not in state:
+            visit(n, [])
+
+
+def test_the_core_knows_no_files_and_no_yaml():
+    for name, path in _modules().items():
+        if _layer(name) == RANKS["core"]:
+            text = path.read_text()
+            for banned in ("import yaml", "open(", "import mcap", "matplotlib", "click"):
+                assert banned not in text, f"{name} uses {banned!r}"
+
+
+def test_kernels_are_imported_by_name_not_looked_up_by_string():
+    for name, path in _modules().items():
+        text = path.read_text()
+        assert not re.search(r"""kernel\(\s*["']""", text), name
+        assert "getattr(jit(" not in text, name
+
+
+def test_every_seed_equation_17_to_52_has_its_place():
+    """The table in `kernels` names a function for every number, and that function's
+    source carries the number as a tag `(n)` or in a range `(a)-(b)`."""
+    from ejnea_cli.core import control_kernels, kernels
+
+    assert sorted(kernels.EQUATIONS) == list(range(17, 53))
+    sources = {**{n: f for n, f in vars(kernels).items()},
+               **{n: f for n, f in vars(control_kernels).items()}}
+    import inspect
+    for number, (function, _what) in kernels.EQUATIONS.items():
+        src = inspect.getsource(getattr(sources[function], "py_func", sources[function]))
+        tags = set()
+        for a, b in re.findall(r"\((\d\d)\)(?:-\((\d\d)\))?", src):
+            tags.update(range(int(a), int(b or a) + 1))
+        for a, b in re.findall(r"\((\d\d)-(\d\d)\)", src):
+            tags.update(range(int(a), int(b) + 1))
+        for group in re.findall(r"\((\d\d(?:, \d\d)+)", src):
+            tags.update(int(x) for x in group.split(", "))
+        assert number in tags, f"({number}) is not tagged in {function}"
