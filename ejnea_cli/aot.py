@@ -24,23 +24,17 @@ def _signatures():
     from .core import control_kernels as ck
     from .core import kernels as k
     from .core.compiled import BUILD
-    from .core.model import Model
     from .io import kernels as io
 
     def array(nd, dtype=types.float64, layout="A"):
         return types.Array(dtype, nd, layout)
-
-    def model_of(layout):
-        f1, f2, f3 = (array(n, layout=layout) for n in (1, 2, 3))
-        return types.NamedTuple([array(1, types.int64, layout), f3, f2, f1, f2, f3, f1, f1, f1,
-                                 f1, f2], Model)
 
     # the control kernels reshape their arguments: they take C-contiguous arrays (as the
     # API passes them); the others any views
     f1, f2, f3 = array(1), array(2), array(3)
     c1, c2, c3 = (array(n, layout="C") for n in (1, 2, 3))
     i64, f64, void = types.int64, types.float64, types.void
-    model, cmodel = model_of("A"), model_of("C")
+    model = cmodel = c1                 # the packed model (model.pack)
 
     @njit
     def build_version():
@@ -55,9 +49,9 @@ def _signatures():
         "crba_kernel": (ck.crba_kernel, void(cmodel, c2, c3)),
         "ldl_kernel": (ck.ldl_kernel, void(c3, c3, c2)),
         "ldl_solve_kernel": (ck.ldl_solve_kernel, void(c3, c2, c2, c2)),
-        "link_acc_jerk_kernel": (ck.link_acc_jerk_kernel, void(cmodel, c1, c1, c1, c1, c1, c1,
-                                                               c1)),
-        "fl_torque_kernel": (ck.fl_torque_kernel, void(cmodel, c1, c2, c1, c1, c1, c1, c2, c1)),
+        "link_acc_jerk_kernel": (ck.link_acc_jerk_kernel, i64(cmodel, c1, c1, c1, c1, c1, c1,
+                                                              c1)),
+        "fl_torque_kernel": (ck.fl_torque_kernel, i64(cmodel, c1, c2, c1, c1, c1, c1, c2, c1)),
         "plant_kernel": (ck.plant_kernel, void(cmodel, c1, c1, c1, c1)),
         "rk4_kernel": (ck.rk4_kernel, void(i64, cmodel, c1, cmodel, c1, c2, c1, c3, c2, c3, c2,
                                            f64, i64, i64, i64, c2, c2)),

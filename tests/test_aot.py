@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from conftest import LWR, LWR_TRAJ, random_robot
-from ejnea_cli.core import kernels
+from ejnea_cli.core import control_kernels, kernels
 from ejnea_cli.core.engine import tip_wrench_in_last_joint
 
 COLD_COMMAND = r"""
@@ -103,3 +103,26 @@ def test_a_short_feedforward_runs_without_loading_numba(tmp_path):
                        timeout=300)
     assert p.returncode == 0, p.stderr
     assert p.stdout.strip().endswith("numba not loaded"), p.stdout
+
+
+FRESH_BATCH = r"""
+import sys
+import numpy as np
+import ejnea_cli as ej
+from ejnea_cli.core import cores
+robot = ej.load_robot(sys.argv[1])
+qs = np.random.default_rng(0).uniform(-1, 1, (5, 4001, robot.N))
+tau = ej.ejnea(robot, *qs)
+print("numba" in sys.modules, bool(cores._POOL) or cores.CORES == 1)
+"""
+
+
+def test_a_fresh_process_spreads_a_batch_over_the_cores_without_numba(tmp_path):
+    """The API's full speed whatever was imported before: in a Python that imports only
+    ejnea_cli, a batch of 4001 samples runs on the thread pool (the ahead-of-time
+    kernels release the GIL), and numba is never loaded."""
+    installed_aot(tmp_path)
+    p = subprocess.run([sys.executable, "-c", FRESH_BATCH, str(LWR)], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.split() == ["False", "True"], p.stdout

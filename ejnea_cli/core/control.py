@@ -112,22 +112,37 @@ def hurwitz(K0, K1, K2, K3) -> np.ndarray:
                 & (K3 * K2 * K1 > K1**2 + K3**2 * K0) & np.isfinite(K0 + K1 + K2 + K3))
 
 
-def _one_sample(robot: Robot, **arrays):
-    """(N,) arrays, checked: real, finite, one sample each."""
-    out, single = series(robot, **arrays)
-    if not single:
-        raise ValueError(f"{next(iter(arrays))}: expected shape ({robot.N},) (one sample), "
-                         f"got {out[0].shape}")
-    return [finite(n, x[0]) for n, x in zip(arrays, out)]
+def _one_sample(robot: Robot, names, values):
+    """The (N,) arrays `values`, checked to be one sample each of real numbers (their
+    finiteness is checked by the kernels, which return what is not finite), as
+    C-contiguous float64."""
+    N, out = robot.N, []
+    for name, x in zip(names, values):
+        a = _real(name, x)
+        if a.shape != (N,):
+            raise ValueError(f"{name}: expected shape ({N},) (one sample of the {N} joints "
+                             f"of {robot.name}), got {a.shape}")
+        out.append(a if a.flags.c_contiguous else np.ascontiguousarray(a))
+    return out
+
+
+def _not_finite(names, k):
+    """The error for the kernel's answer k: -1 (all finite), else the index of the input
+    that holds a nan or an inf."""
+    if k >= 0:
+        raise ValueError(f"{names[k]}: holds a value that is not finite (nan or inf)")
+
+
+MEASURED = ("q", "dq", "tau_e", "dtau_e")
 
 
 def link_acc_jerk(robot: Robot, q, dq, tau_e, dtau_e, tip_wrench=None):
     """(14)-(15): the link acceleration q'' and jerk q''' from q, q', tau_e, tau_e' (N,),
     with a constant wrench the tip exerts (tip frame) if given."""
-    q, dq, tau_e, dtau_e = _one_sample(robot, q=q, dq=dq, tau_e=tau_e, dtau_e=dtau_e)
+    q, dq, tau_e, dtau_e = _one_sample(robot, MEASURED, (q, dq, tau_e, dtau_e))
     ddq, d3q = np.empty_like(q), np.empty_like(q)
-    link_acc_jerk_kernel(robot.model, tip_wrench_in_last_joint(robot, tip_wrench), q, dq,
-                         tau_e, dtau_e, ddq, d3q)
+    _not_finite(MEASURED, link_acc_jerk_kernel(robot.model, tip_wrench_in_last_joint(
+        robot, tip_wrench), q, dq, tau_e, dtau_e, ddq, d3q))
     return ddq, d3q
 
 
@@ -153,15 +168,16 @@ class FeedbackLinearization:
         if hasattr(desired, "evaluate"):
             qd = desired.evaluate([t], desired.si_scale(self.robot))[:, 0]
         else:
-            qd = finite("desired", _real("desired", desired))
+            qd = _real("desired", desired)
             if qd.shape != (5, self.robot.N):
                 raise ValueError(f"desired: expected shape (5, {self.robot.N}) (q_d .. q_d''''), "
                                  f"got {qd.shape}")
-            qd = np.ascontiguousarray(qd)
-        q, dq, tau_e, dtau_e = _one_sample(self.robot, q=q, dq=dq, tau_e=tau_e, dtau_e=dtau_e)
+            if not qd.flags.c_contiguous:
+                qd = np.ascontiguousarray(qd)
+        q, dq, tau_e, dtau_e = _one_sample(self.robot, MEASURED, (q, dq, tau_e, dtau_e))
         tau = np.empty(self.robot.N)
-        fl_torque_kernel(self.robot.model, self.wrench, self._gains, q, dq, tau_e, dtau_e, qd,
-                         tau)
+        _not_finite(MEASURED + ("desired",), fl_torque_kernel(
+            self.robot.model, self.wrench, self._gains, q, dq, tau_e, dtau_e, qd, tau))
         return tau
 
 
@@ -172,7 +188,8 @@ def plant_derivative(robot: Robot, x, tau, tip_wrench=None) -> np.ndarray:
     x = finite("x", _real("x", x))
     if x.shape != (4 * N,):
         raise ValueError(f"x: expected shape ({4 * N},) (q, theta_m, q', theta_m'), got {x.shape}")
-    (tau,) = _one_sample(robot, tau=tau)
+    (tau,) = _one_sample(robot, ("tau",), (tau,))
+    finite("tau", tau)
     dx = np.empty(4 * N)
     plant_kernel(robot.model, tip_wrench_in_last_joint(robot, tip_wrench),
                  np.ascontiguousarray(x), tau, dx)

@@ -3,14 +3,15 @@ step (12)-(15), (45)-(52), the plant (4a)-(4b) and its RK4 integration.
 
 All dynamics come from EJNEA's recursion (`kernels`, orders 0-2) and the CRBA below,
 which moves its spatial quantities with the same joint transform E = Rz(q)^T R_tree^T.
-Every kernel takes the robot's `Model` whole and trusts its inputs (the API checks them).
+Every kernel takes the robot's constants whole, packed (`model.pack`), unpacks them once
+(`kernels.unpack`) and trusts its inputs (the API checks them).
 """
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
 
-from .kernels import _entries, _motor, _rz_t, _spring, _tree_t, tau_e_samples
+from .kernels import _entries, _motor, _rz_t, _spring, _tree_t, tau_e_samples, unpack
 from .model import PRISMATIC
 
 
@@ -57,9 +58,14 @@ def _spatial_inertia(m, c, I, out):
 
 
 @njit(cache=True, nogil=True)
-def crba_kernel(model, Q, M):
-    """M(q) for every sample by the Composite Rigid Body Algorithm (Featherstone 6.2).
-    Q: (T, N); M: (T, N, N)."""
+def crba_kernel(packed, Q, M):
+    """M(q) for every sample (46).  Q: (T, N); M: (T, N, N)."""
+    _crba(unpack(packed), Q, M)
+
+
+@njit(cache=True)
+def _crba(model, Q, M):
+    """M(q) for every sample by the Composite Rigid Body Algorithm (Featherstone 6.2)."""
     T, N = Q.shape
     jtype, R_tree, p_tree = model.jtype, model.R_tree, model.p_tree   # once, not in loops
     mass, com, inertia = model.mass, model.com, model.inertia
@@ -168,12 +174,34 @@ def _tau_e_one(model, wrench, cols, P, out):
                   out.reshape((1,) + out.shape))
 
 
+@njit(cache=True, inline="always")
+def _first_not_finite(arrays):
+    """-1 when every value of the 1-D arrays is finite, else the index of the first
+    array that holds a nan or an inf."""
+    for k, x in enumerate(arrays):
+        for i in range(x.shape[0]):
+            if not np.isfinite(x[i]):
+                return k
+    return -1
+
+
 @njit(cache=True, nogil=True)
-def link_acc_jerk_kernel(model, wrench, q, dq, tau_e, dtau_e, ddq, d3q):
+def link_acc_jerk_kernel(packed, wrench, q, dq, tau_e, dtau_e, ddq, d3q):
+    """(14)-(15): the link acceleration and jerk, see `_link_acc_jerk`.  Returns -1, or
+    the index of the first of q, dq, tau_e, dtau_e that is not finite (then nothing is
+    computed)."""
+    bad = _first_not_finite((q, dq, tau_e, dtau_e))
+    if bad < 0:
+        _link_acc_jerk(unpack(packed), wrench, q, dq, tau_e, dtau_e, ddq, d3q)
+    return bad
+
+
+@njit(cache=True)
+def _link_acc_jerk(model, wrench, q, dq, tau_e, dtau_e, ddq, d3q):
     """(14)-(15): q'' and q''' from q, q', tau_e, tau_e' (CRBA, LDL^T, EJNEA_2^*, EJNEA_3^*)."""
     N = q.shape[0]
     M = np.empty((1, N, N))
-    crba_kernel(model, q.reshape((1, N)), M)                              # (46)
+    _crba(model, q.reshape((1, N)), M)                                    # (46)
     L, D = np.empty((N, N)), np.empty(N)
     _ldl(M[0], L, D)
     c2, o2 = np.zeros((N, 3)), np.empty((N, 1))
@@ -187,11 +215,24 @@ def link_acc_jerk_kernel(model, wrench, q, dq, tau_e, dtau_e, ddq, d3q):
 
 
 @njit(cache=True, nogil=True)
-def fl_torque_kernel(model, wrench, gains, q, dq, tau_e, dtau_e, qd, tau):
+def fl_torque_kernel(packed, wrench, gains, q, dq, tau_e, dtau_e, qd, tau):
+    """The feedback-linearizing torque, see `_fl_torque`.  Returns -1, or the index of the
+    first of q, dq, tau_e, dtau_e, qd that is not finite (then nothing is computed)."""
+    bad = _first_not_finite((q, dq, tau_e, dtau_e))
+    if bad < 0:
+        for i in range(qd.shape[0]):
+            if _first_not_finite((qd[i],)) >= 0:
+                return 4
+        _fl_torque(unpack(packed), wrench, gains, q, dq, tau_e, dtau_e, qd, tau)
+    return bad
+
+
+@njit(cache=True)
+def _fl_torque(model, wrench, gains, q, dq, tau_e, dtau_e, qd, tau):
     """The feedback-linearizing torque (12)-(13), (45).  qd: (5, N) desired q_d..q_d''''."""
     N = q.shape[0]
     ddq, d3q = np.empty(N), np.empty(N)
-    link_acc_jerk_kernel(model, wrench, q, dq, tau_e, dtau_e, ddq, d3q)
+    _link_acc_jerk(model, wrench, q, dq, tau_e, dtau_e, ddq, d3q)
     c = np.empty((N, 5))
     c[:, 0], c[:, 1], c[:, 2], c[:, 3] = q, dq, ddq, d3q
     c[:, 4] = (qd[4] + gains[3] * (qd[3] - d3q) + gains[2] * (qd[2] - ddq)     # (13)
@@ -207,7 +248,13 @@ def fl_torque_kernel(model, wrench, gains, q, dq, tau_e, dtau_e, qd, tau):
 # ---- the plant (4a)-(4b) and its integration -------------------------------------------
 
 @njit(cache=True, nogil=True)
-def plant_kernel(model, wrench, x, tau, dx):
+def plant_kernel(packed, wrench, x, tau, dx):
+    """(4a)-(4b), see `_plant`."""
+    _plant(unpack(packed), wrench, x, tau, dx)
+
+
+@njit(cache=True)
+def _plant(model, wrench, x, tau, dx):
     """dx/dt for x = (q, theta_m, q', theta_m'):
         M(q) q'' + n(q, q') = tau_e                                  (4a)
         B theta_m'' + F theta_m' + tau_e = tau                       (4b)
@@ -219,7 +266,7 @@ def plant_kernel(model, wrench, x, tau, dx):
     for i in range(N):
         tau_e[i] = _spring(K[i], ks[i], th[i] - q[i])[0]
     M = np.empty((1, N, N))
-    crba_kernel(model, q.reshape((1, N)), M)
+    _crba(model, q.reshape((1, N)), M)
     L, D = np.empty((N, N)), np.empty(N)
     _ldl(M[0], L, D)
     c = np.zeros((N, 3))
@@ -245,7 +292,7 @@ def _torque(mode, ctrl, wrench, plant, gains, x, qd, tau_ff, tau):
     for i in range(N):                                        # sensed from the plant
         p, d1, _d2 = _spring(K[i], ks[i], th[i] - q[i])
         tau_e[i], dtau_e[i] = p, d1 * (dth[i] - dq[i])
-    fl_torque_kernel(ctrl, wrench, gains, q, dq, tau_e, dtau_e, qd, tau)
+    _fl_torque(ctrl, wrench, gains, q, dq, tau_e, dtau_e, qd, tau)
 
 
 @njit(cache=True, nogil=True)
@@ -258,6 +305,7 @@ def rk4_kernel(mode, ctrl, ctrl_wrench, plant, plant_wrench, gains, x, desired, 
     The controller's model (ctrl) and the plant's each come with the tip's wrench in their
     own last joint frame."""
     N = gains.shape[1]
+    ctrl, plant = unpack(ctrl), unpack(plant)
     k1, k2, k3, k4 = np.empty(4 * N), np.empty(4 * N), np.empty(4 * N), np.empty(4 * N)
     xt = np.empty(4 * N)
     tau = np.empty(N)
@@ -273,17 +321,17 @@ def rk4_kernel(mode, ctrl, ctrl_wrench, plant, plant_wrench, gains, x, desired, 
         if s % every == 0:
             xs[s // every] = x
             taus[s // every] = tau
-        plant_kernel(plant, plant_wrench, x, tau, k1)
+        _plant(plant, plant_wrench, x, tau, k1)
         xt[:] = x + 0.5 * h * k1
         if hold == 0:
             _torque(mode, ctrl, ctrl_wrench, plant, gains, xt, desired[j + 1], tau_ff[j + 1], tau)
-        plant_kernel(plant, plant_wrench, xt, tau, k2)
+        _plant(plant, plant_wrench, xt, tau, k2)
         xt[:] = x + 0.5 * h * k2
         if hold == 0:
             _torque(mode, ctrl, ctrl_wrench, plant, gains, xt, desired[j + 1], tau_ff[j + 1], tau)
-        plant_kernel(plant, plant_wrench, xt, tau, k3)
+        _plant(plant, plant_wrench, xt, tau, k3)
         xt[:] = x + h * k3
         if hold == 0:
             _torque(mode, ctrl, ctrl_wrench, plant, gains, xt, end[s], tau_ff_end[s], tau)
-        plant_kernel(plant, plant_wrench, xt, tau, k4)
+        _plant(plant, plant_wrench, xt, tau, k4)
         x += h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)

@@ -22,10 +22,13 @@ MOTION = ("q", "dq", "ddq", "d3q", "d4q")   # the link motion's argument names, 
 
 # ---- checking arrays, once ------------------------------------------------------------
 
+_F64 = np.dtype(np.float64)
+
+
 def _real(name, x) -> np.ndarray:
     """x as a float64 array: real numbers (or booleans, integers) only."""
     a = x if type(x) is np.ndarray else np.asarray(x)
-    if a.dtype != np.float64:
+    if a.dtype is not _F64 and a.dtype != _F64:
         if a.dtype.kind not in "biuf":
             raise ValueError(f"{name}: must be real numbers, got dtype {a.dtype}")
         a = a.astype(np.float64)
@@ -36,8 +39,13 @@ def series(robot: Robot, **arrays):
     """The arrays, each (N,) or (T, N) and all of one shape, as C-contiguous float64
     (T, N); and whether they were single samples.  Finiteness is the caller's to check
     (where it costs nothing)."""
+    return _series(robot, tuple(arrays), tuple(arrays.values()))
+
+
+def _series(robot: Robot, names, values):
+    """`series` of the arrays `values` named `names`."""
     N, shape, out, first = robot.N, None, [], None
-    for name, x in arrays.items():
+    for name, x in zip(names, values):
         a = _real(name, x)
         if shape is None:
             if a.ndim not in (1, 2) or a.shape[-1] != N:
@@ -160,14 +168,18 @@ def motor_layer(robot: Robot, q, dq, ddq, tau_e, dtau_e, ddtau_e):
 
 def ejnea(robot: Robot, q, dq, ddq, d3q, d4q, tip_wrench=None) -> np.ndarray:
     """tau_d = EJNEA(q_d, q_d', q_d'', q_d''', q_d'''') (44), shaped like q."""
-    qs, single = series(robot, q=q, dq=dq, ddq=ddq, d3q=d3q, d4q=d4q)
+    qs, single = _series(robot, MOTION, (q, dq, ddq, d3q, d4q))
     wrench = tip_wrench_in_last_joint(robot, tip_wrench)
+    T = qs[0].shape[0]
     tau = np.empty(qs[0].shape)
-    bad = on_all_cores([partial(ejnea_kernel, robot.model, wrench, *(x[a:b] for x in qs),
-                                tau[a:b]) for a, b in _parts(tau.shape[0])])
+    if T < PARALLEL_FROM:                         # one part: no threads to hand it to
+        bad = [ejnea_kernel(robot.model, wrench, *qs, tau)]
+    else:
+        bad = on_all_cores([partial(ejnea_kernel, robot.model, wrench, *(x[a:b] for x in qs),
+                                    tau[a:b]) for a, b in _parts(T)])
     for k in bad:
         if k >= 0:
-            finite(MOTION[k], qs[k])
+            finite(MOTION[k], qs[k])              # names the argument
     return tau[0] if single else tau
 
 

@@ -1,9 +1,10 @@
-"""The compiled kernels: EJNEA (seed Sec. III) batched over samples, the motor side, the
-CRBA and LDL^T, the control step and the plant (seed Sec. IV).
+"""The compiled kernels of EJNEA (seed Sec. III), batched over samples, and of the motor
+side; those of the control (CRBA, LDL^T, control step, plant) are in `control_kernels`.
 
 These are the functions numba compiles.  `compiled` hands them out (ahead of time when
-the package is installed, else just in time); `engine` and `control` are their array API.
-Every kernel takes the robot's `Model` whole (see `model`) and trusts its inputs: shapes
+the package is installed, else just in time); `engine` is their array API.
+Every kernel takes the robot's constants whole, packed in one array (`model.pack`), and
+unpacks them once into a `Model` of named views (`unpack`); it trusts its inputs: shapes
 are checked once, where arrays come in.
 
 How EJNEA is written
@@ -25,12 +26,15 @@ placement in body i-1 is (R_tree_i, p_tree_i) followed by the joint's motion alo
 theta_i = q_i, d_i = 0 for a revolute joint; theta_i = 0, d_i = q_i for a prismatic one.
 Gravity enters as the base's acceleration a_0 = -g.
 
-Glossary (seed symbol: name here, each a derivative sequence of body i):
-    omega_i, gamma_i, nu_i, varsigma_i   w[i] = (omega, gamma, nu), al[i] = (gamma, nu, varsigma)
-    a_i, j_i, s_i                        a[i]      linear acceleration, jerk, snap of the origin
-    a_ci, j_ci, s_ci                     the CoM's, scaled by m_i into F[i]
-    F_i, N_i                             F[i], Nm[i]   force and moment of the body's motion
-    f_i, n_i                             f[i], n[i]    wrench on body i from body i-1
+Glossary (seed symbol: the name of its derivative sequence here, body i; the slot of the
+work array that holds it):
+    omega_i, gamma_i, nu_i      w  = (omega, gamma, nu)         W
+    gamma_i, nu_i, varsigma_i   al = (gamma, nu, varsigma)      AL
+    a_i, j_i, s_i               a, of the frame's origin         A
+    a_ci, j_ci, s_ci, F_i       f_m = m_i a_ci = (F, F', F'')    F
+    N_i                         n_m = (N, N', N'')               NM
+    f_i, n_i                    f, n: the wrench on body i from body i-1, about its
+                                origin                           FW, NW
 
 Equations and where they are (the table `EQUATIONS` below lists them all):
     (17)-(20)  w_i  = E_i w_{i-1} + theta_i' z;  al_i = E_i al_{i-1} + theta_i'' z
@@ -45,7 +49,7 @@ Equations and where they are (the table `EQUATIONS` below lists them all):
     (39)-(41)  tau_e,i = n_i . z (revolute) | f_i . z (prismatic)        `_blocks`
     (42)-(43)  theta_m'' = q'' + phi'';  tau = B theta_m'' + F theta_m' + tau_e   `_motor`
     (44)       tau_d = EJNEA(q_d, ..., q_d'''')                          `ejnea_kernel`
-    (45)-(52)  the control step               `control_kernels.fl_torque_kernel`
+    (45)-(52)  the control step               `control_kernels._fl_torque`
 
 (22) is read as corrected in the seed's errata (the transcription mixes in the jerk
 terms of (23)).  The seed's derived equations (19)-(20), (23)-(26), (28)-(29), (31)-(32),
@@ -58,7 +62,7 @@ import numpy as np
 from numba import njit
 
 from .cores import LANES
-from .model import PRISMATIC
+from .model import PRISMATIC, Model
 
 # Where each of the seed's equations is computed: number -> (function, what).
 EQUATIONS = {
@@ -90,14 +94,14 @@ EQUATIONS = {
     42: ("_motor", "theta_m'' = q'' + phi''  (phi'' = tau_e'' / K for a linear spring)"),
     43: ("_motor", "tau = B theta_m'' + F theta_m' + tau_e"),
     44: ("ejnea_kernel", "tau_d = EJNEA(q_d, q_d', q_d'', q_d''', q_d'''')"),
-    45: ("fl_torque_kernel", "tau = EJNEA(q, q', q'', q''', v)"),
-    46: ("link_acc_jerk_kernel", "A = M(q) by the CRBA, factored A = L D L^T"),
-    47: ("link_acc_jerk_kernel", "b1 = tau_e - n(q, q')"),
-    48: ("link_acc_jerk_kernel", "b2 = tau_e' - (M' q' + n')"),
-    49: ("link_acc_jerk_kernel", "A q'' = b1"),
-    50: ("link_acc_jerk_kernel", "A q''' = b2"),
-    51: ("link_acc_jerk_kernel", "b1 = tau_e - EJNEA_2^*(q, q', 0)"),
-    52: ("link_acc_jerk_kernel", "b2 = tau_e' - EJNEA_3^*(q, q', q'', 0)"),
+    45: ("_fl_torque", "tau = EJNEA(q, q', q'', q''', v)"),
+    46: ("_link_acc_jerk", "A = M(q) by the CRBA, factored A = L D L^T"),
+    47: ("_link_acc_jerk", "b1 = tau_e - n(q, q')"),
+    48: ("_link_acc_jerk", "b2 = tau_e' - (M' q' + n')"),
+    49: ("_link_acc_jerk", "A q'' = b1"),
+    50: ("_link_acc_jerk", "A q''' = b2"),
+    51: ("_link_acc_jerk", "b1 = tau_e - EJNEA_2^*(q, q', 0)"),
+    52: ("_link_acc_jerk", "b2 = tau_e' - EJNEA_3^*(q, q', q'', 0)"),
 }
 
 STRETCH = 4 * LANES   # samples that ejnea_kernel takes through the recursion at a time
@@ -116,6 +120,31 @@ SEQUENCES = 10
 # is a compile-time constant apart from N, so the distance between any two sequences a
 # helper touches is a constant: the compiler then knows they do not overlap and
 # vectorises over the lanes without run-time checks.
+
+@njit(cache=True, forceinline=True)
+def unpack(packed) -> Model:
+    """The Model of a packed one (`model.pack`): views of it, field by field."""
+    N, M = int(packed[0]), int(packed[1])
+    o = 2
+    jtype = packed[o:o + N]
+    o += N
+    R_tree = packed[o:o + 9 * N].reshape((N, 3, 3))
+    o += 9 * N
+    p_tree = packed[o:o + 3 * N].reshape((N, 3))
+    o += 3 * N
+    mass = packed[o:o + N]
+    o += N
+    com = packed[o:o + 3 * N].reshape((N, 3))
+    o += 3 * N
+    inertia = packed[o:o + 9 * N].reshape((N, 3, 3))
+    o += 9 * N
+    gravity = packed[o:o + 3]
+    o += 3
+    B, K, F = packed[o:o + N], packed[o + N:o + 2 * N], packed[o + 2 * N:o + 3 * N]
+    o += 3 * N
+    spring = packed[o:o + N * M].reshape((N, M))
+    return Model(jtype, R_tree, p_tree, mass, com, inertia, gravity, B, K, F, spring)
+
 
 _BINOM = np.array([[1.0, 0.0, 0.0, 0.0],
                    [1.0, 1.0, 0.0, 0.0],
@@ -418,11 +447,11 @@ def _by_order(model, wrench, Q, P, lanes, out):
 
 
 @njit(cache=True, nogil=True)
-def tau_e_kernel(model, wrench, Q, P, out):
+def tau_e_kernel(packed, wrench, Q, P, out):
     """tau_e and its derivatives 0..P for every sample: Q (T, N, P+3) holds q^(0..P+2),
     out (T, N, P+1).  wrench: (f, n) the tip exerts on the environment, in joint frame N
     about its origin.  Releases the GIL: threads run it on parts of a batch."""
-    _by_order(model, wrench, Q, P, LANES, out)
+    _by_order(unpack(packed), wrench, Q, P, LANES, out)
 
 
 @njit(cache=True)
@@ -498,9 +527,10 @@ def _motor(B, F, k1, ks, q, dq, ddq, tau_e, dtau_e, ddtau_e):
 
 
 @njit(cache=True, nogil=True)
-def motor_kernel(model, q, dq, ddq, tau_e, dtau_e, ddtau_e, out):
+def motor_kernel(packed, q, dq, ddq, tau_e, dtau_e, ddtau_e, out):
     """out[0..4] = theta_m, theta_m', theta_m'', tau, phi for (T, N) series."""
     T, N = q.shape
+    model = unpack(packed)
     B, F, K, ks = model.B, model.F, model.K, model.spring
     for t in range(T):
         for i in range(N):
@@ -511,9 +541,10 @@ def motor_kernel(model, q, dq, ddq, tau_e, dtau_e, ddtau_e, out):
 
 
 @njit(cache=True, nogil=True)
-def spring_kernel(model, phi, out):
+def spring_kernel(packed, phi, out):
     """out = psi(phi) = K phi + k3 phi^3 + ... for deflections phi (T, N)."""
     T, N = phi.shape
+    model = unpack(packed)
     K, ks = model.K, model.spring
     for t in range(T):
         for i in range(N):
@@ -530,13 +561,14 @@ def _finite(x):
 
 
 @njit(cache=True, nogil=True)
-def ejnea_kernel(model, wrench, q, dq, ddq, d3q, d4q, tau):
+def ejnea_kernel(packed, wrench, q, dq, ddq, d3q, d4q, tau):
     """(44): tau_d for the link motion q, q', .., q'''' (T, N each) in one compiled call,
     STRETCH samples at a time (their recursion inputs and outputs stay in the cache); a
     single sample (T = 1) goes through blocks of one lane.  Returns -1, or the index
     0..4 of an input that holds a value that is not finite (tau is then not
     computed)."""
     T, N = q.shape
+    model = unpack(packed)
     B, F, K, ks = model.B, model.F, model.K, model.spring
     Q = np.empty((min(T, STRETCH), N, 5))
     e = np.empty((min(T, STRETCH), N, 3))

@@ -34,9 +34,10 @@ DEFAULT_GRAVITY = (0.0, 0.0, -9.81)
 
 
 class Model(NamedTuple):
-    """The constants of a robot as the compiled kernels take them, whole: one field
-    order, every field a read-only C-contiguous array.  Built once per Robot
-    (`Robot.model`)."""
+    """The constants of a robot as the compiled kernels use them: one field order, every
+    field an array.  A kernel is handed them packed in one float64 array (`pack`, built
+    once per Robot as `Robot.model`: passing one array into compiled code costs a tenth
+    of passing eleven) and unpacks them into this tuple of views (`kernels.unpack`)."""
     jtype: np.ndarray      # (N,) int64, REVOLUTE | PRISMATIC
     R_tree: np.ndarray     # (N, 3, 3) rotation of joint frame i in body i-1
     p_tree: np.ndarray     # (N, 3) origin of joint frame i in body i-1
@@ -48,6 +49,16 @@ class Model(NamedTuple):
     K: np.ndarray          # (N,) stiffness (k1 of a nonlinear spring)
     F: np.ndarray          # (N,) motor viscous friction
     spring: np.ndarray     # (N, M) k3, k5, ... of a nonlinear spring (M may be 0)
+
+
+def pack(model: Model) -> np.ndarray:
+    """The model as one read-only float64 array: N, M (the spring terms per joint), then
+    every field of Model in its order, flattened (jtype as 0.0 | 1.0)."""
+    N, M = model.spring.shape
+    parts = [np.array([N, M], float)] + [np.asarray(x, float).ravel() for x in model]
+    packed = np.concatenate(parts)
+    packed.setflags(write=False)
+    return packed
 
 
 # ---- rotations -------------------------------------------------------------------------
@@ -119,7 +130,7 @@ class Robot:
     R_tip: np.ndarray = field(default_factory=lambda: np.eye(3))   # tip frame in joint frame N
     p_tip: np.ndarray = field(default_factory=lambda: np.zeros(3))
     source: dict = field(default_factory=dict)  # provenance (file names), not used by algorithms
-    model: Model = field(init=False, repr=False)  # the constants as the kernels take them
+    model: np.ndarray = field(init=False, repr=False)  # the constants packed for kernels
 
     def __post_init__(self):
         n = len(self.joint_names)
@@ -133,8 +144,8 @@ class Robot:
             a.setflags(write=False)
             object.__setattr__(self, name, a)
         object.__setattr__(self, "joint_names", tuple(self.joint_names))
-        object.__setattr__(self, "model", Model(jtype=self.joint_type, **{
-            f: getattr(self, f) for f in Model._fields[1:]}))
+        object.__setattr__(self, "model", pack(Model(jtype=self.joint_type, **{
+            f: getattr(self, f) for f in Model._fields[1:]})))
 
     @property
     def N(self) -> int:

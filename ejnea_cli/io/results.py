@@ -15,13 +15,11 @@ from functools import partial
 from pathlib import Path
 
 import numpy as np
-from mcap.reader import make_reader
 
 from ..core.cores import cores, on_all_cores
 from ..core.errors import OutputError
 from ..core.registry import FEEDFORWARD, RESULT_FORMATS, TRACK, VERSION, column_names, kind_of
 from .compiled import format_kernel
-from .mcapw import BulkWriter
 
 
 def output_format(path, fmt=None) -> str:
@@ -267,6 +265,8 @@ def write_mcap(f, chunks, robot, traj, attachments=(), kind=FEEDFORWARD, extra=N
     log_time = publish_time = t in ns; metadata 'ejnea'; the input files attached.
     Messages go to the file in bulk: text formatted in compiled code, records and chunks
     built with arrays (`mcapw`, the same bytes as mcap's own Writer)."""
+    from .mcapw import BulkWriter    # the mcap library loads for MCAP files only (~0.1 s)
+
     N = robot.N
     w = BulkWriter(f, zstd_level=ZSTD_LEVEL, zstd_params=ZSTD_PARAMS, threads=cores())
     w.start(profile="", library=f"ejnea {VERSION}")
@@ -340,6 +340,8 @@ def _read_csv(path):
 
 
 def _read_mcap(path):
+    from mcap.reader import make_reader    # for MCAP files only, as in write_mcap
+
     with open(path, "rb") as f:
         reader = make_reader(f)
         meta = {}

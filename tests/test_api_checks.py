@@ -1,0 +1,115 @@
+"""The array API checks what comes in, once: shapes, dtypes, contiguity, finiteness.
+A bad argument is a ValueError naming it and the shape expected, never a crash or a
+wrong-sized answer; a good one in any layout gives the same numbers."""
+import numpy as np
+import pytest
+
+import ejnea_cli as ej
+from ejnea_cli.control import FeedbackLinearization, Gains, crba, ldl, ldl_solve, link_acc_jerk
+
+from conftest import LWR, random_motion, random_robot
+
+
+@pytest.fixture(scope="module")
+def lwr():
+    return ej.load_robot(LWR)
+
+
+def motion(T, N=7, seed=0):
+    return list(np.random.default_rng(seed).uniform(-1, 1, (5, T, N)))
+
+
+@pytest.mark.parametrize("shapes, match", [
+    ([(100000, 7)] + [(1, 7)] * 4, r"^dq: expected shape \(100000, 7\) like q, got \(1, 7\)"),
+    ([(3, 3)] * 5, r"^q: expected shape \(7,\) or \(T, 7\) for the 7 joints of kuka-lwr, got \(3, 3\)"),
+    ([(2, 3, 7)] * 5, r"^q: expected shape \(7,\) or \(T, 7\).*got \(2, 3, 7\)"),
+    ([()] * 5, r"^q: expected shape"),
+    ([(7,)] * 4 + [(1, 7)], r"^d4q: expected shape \(7,\) like q, got \(1, 7\)"),
+])
+def test_ejnea_refuses_shapes_that_do_not_fit(lwr, shapes, match):
+    args = [np.zeros(s) for s in shapes]
+    with pytest.raises(ValueError, match=match):
+        ej.ejnea(lwr, *args)
+
+
+@pytest.mark.parametrize("bad, match", [
+    (np.ones(7, complex), r"^q: must be real numbers, got dtype complex128"),
+    (np.array(["1"] * 7), r"^q: must be real numbers, got dtype <U1"),
+    (np.array([None] * 7), r"^q: must be real numbers, got dtype object"),
+])
+def test_ejnea_refuses_what_is_not_real(lwr, bad, match):
+    with pytest.raises(ValueError, match=match):
+        ej.ejnea(lwr, bad, *np.zeros((4, 7)))
+
+
+@pytest.mark.parametrize("which", range(5))
+@pytest.mark.parametrize("value", [np.nan, np.inf, -np.inf])
+def test_a_value_that_is_not_finite_is_named(lwr, which, value):
+    for T in (1, 40, 5000):                      # one sample, a batch, a threaded batch
+        qs = motion(T)
+        qs[which][T // 2, 3] = value
+        with pytest.raises(ValueError, match=rf"^{['q', 'dq', 'ddq', 'd3q', 'd4q'][which]}: "
+                                             "holds a value that is not finite"):
+            ej.ejnea(lwr, *qs)
+    qs = motion(3)
+    qs[which][1, 2] = value
+    with pytest.raises(ValueError, match="not finite"):
+        ej.elastic_torques(lwr, *qs)
+
+
+def test_any_layout_and_integer_dtype_give_the_same_numbers(lwr):
+    qs = motion(50)
+    want = ej.ejnea(lwr, *qs)
+    strided = [np.asfortranarray(x) for x in qs]
+    assert np.array_equal(ej.ejnea(lwr, *strided), want)
+    wide = [np.repeat(x, 2, axis=0)[::2] for x in qs]          # a non-contiguous view
+    assert np.array_equal(ej.ejnea(lwr, *wide), want)
+    ints = [np.round(10 * x).astype(np.int32) for x in qs]
+    assert np.array_equal(ej.ejnea(lwr, *ints), ej.ejnea(lwr, *[i.astype(float) for i in ints]))
+    assert np.array_equal(ej.ejnea(lwr, *[x[7] for x in qs]), want[7])   # (N,) -> (N,)
+    lists = [x[7].tolist() for x in qs]
+    assert np.array_equal(ej.ejnea(lwr, *lists), want[7])
+
+
+def test_the_other_functions_check_their_arguments(lwr):
+    z = np.zeros(7)
+    with pytest.raises(ValueError, match=r"^q: expected shape \(7,\) or \(T, 7\)"):
+        crba(lwr, np.ones(17))
+    with pytest.raises(ValueError, match=r"^A: expected a square matrix"):
+        ldl(np.ones((3, 2)))
+    L, D = ldl(np.eye(3))
+    with pytest.raises(ValueError, match=r"^L, D, b: expected shapes"):
+        ldl_solve(L, D, np.ones(4))
+    with pytest.raises(ValueError, match=r"^dq: expected shape \(3, 7\) like q, got \(2, 7\)"):
+        ej.motor_layer(lwr, np.zeros((3, 7)), np.zeros((2, 7)), *np.zeros((4, 3, 7)))
+    with pytest.raises(ValueError, match=r"^tip_wrench: expected shape \(6,\)"):
+        ej.ejnea(lwr, *np.zeros((5, 7)), tip_wrench=[1, 2, 3])
+    with pytest.raises(ValueError, match=r"^qs: expected q, q', q''"):
+        ej.tau_e_derivatives(lwr, [z, z])
+    with pytest.raises(ValueError, match=r"^tau_e: holds a value that is not finite"):
+        link_acc_jerk(lwr, z, z, np.full(7, np.nan), z)
+    with pytest.raises(ValueError, match=r"^q: expected shape \(7,\) \(one sample"):
+        link_acc_jerk(lwr, np.zeros((2, 7)), z, z, z)
+    fl = FeedbackLinearization(lwr, Gains.from_poles(20.0, 7))
+    with pytest.raises(ValueError, match=r"^desired: expected shape \(5, 7\)"):
+        fl.torque(0.0, z, z, z, z, np.zeros((4, 7)))
+    bad = np.zeros((5, 7))
+    bad[4, 6] = np.inf
+    with pytest.raises(ValueError, match=r"^desired: holds a value that is not finite"):
+        fl.torque(0.0, z, z, z, z, bad)
+    with pytest.raises(ValueError, match=r"^gains: expected one per joint \(7\)"):
+        FeedbackLinearization(lwr, Gains.from_poles(np.full(3, 20.0), 3))
+
+
+def test_the_packed_model_unpacks_to_the_robot_constants(rng):
+    """Robot.model (one array for the kernels) holds exactly the Robot's fields."""
+    from ejnea_cli.core.kernels import unpack
+    from ejnea_cli.core.model import Model
+    robot = random_robot(rng, 5, (1, 3)).replace(spring=rng.uniform(0, 1, (5, 2)),
+                                               F=rng.uniform(0, 1, 5))
+    m = unpack(robot.model)
+    for name in Model._fields:
+        want = robot.joint_type if name == "jtype" else getattr(robot, name)
+        assert np.array_equal(np.asarray(getattr(m, name)), want), name
+    qs = random_motion(rng, 5, 3)
+    assert np.isfinite(ej.ejnea(robot, *qs)).all()
