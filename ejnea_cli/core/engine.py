@@ -46,7 +46,7 @@ def _series(robot: Robot, names, values):
     """`series` of the arrays `values` named `names`."""
     N, shape, out, first = robot.N, None, [], None
     for name, x in zip(names, values):
-        a = _real(name, x)
+        a = x if type(x) is np.ndarray and x.dtype is _F64 else _real(name, x)
         if shape is None:
             if a.ndim not in (1, 2) or a.shape[-1] != N:
                 raise ValueError(f"{name}: expected shape ({N},) or (T, {N}) for the {N} "
@@ -56,7 +56,7 @@ def _series(robot: Robot, names, values):
             raise ValueError(f"{name}: expected shape {shape} like {first}, got {a.shape}")
         if not a.flags.c_contiguous:
             a = np.ascontiguousarray(a)
-        out.append(a.reshape(1, N) if a.ndim == 1 else a)
+        out.append(a[None] if len(shape) == 1 else a)
     return out, len(shape) == 1
 
 

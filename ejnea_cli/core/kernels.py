@@ -31,7 +31,7 @@ work array that holds it):
     omega_i, gamma_i, nu_i      w  = (omega, gamma, nu)         W
     gamma_i, nu_i, varsigma_i   al = (gamma, nu, varsigma)      AL
     a_i, j_i, s_i               a, of the frame's origin         A
-    a_ci, j_ci, s_ci, F_i       f_m = m_i a_ci = (F, F', F'')    F
+    a_ci, j_ci, s_ci, F_i       f_m = m_i a_ci = (F, F', F'')    FM
     N_i                         n_m = (N, N', N'')               NM
     f_i, n_i                    f, n: the wrench on body i from body i-1, about its
                                 origin                           FW, NW
@@ -111,7 +111,7 @@ STRETCH = 4 * LANES   # samples that ejnea_kernel takes through the recursion at
 # one body, order k = derivative k (body 0 is the base, body i+1 moves with joint i):
 W, AL, A = 0, 1, 2    # angular velocity omega (17)-(19), acceleration gamma (18)-(20),
                       # linear acceleration of the origin (21), (23), (25)
-F, NM = 3, 4          # m a_c (27)-(29) and I al + w x (I w) (30)-(32)
+FM, NM = 3, 4         # m a_c (27)-(29) and I al + w x (I w) (30)-(32)
 R = 5                 # r_i, this body's origin in its parent (it moves if prismatic)
 FW, NW = 6, 7         # force and moment on this body from its parent (33)-(38)
 T1, T2 = 8, 9         # scratch
@@ -382,7 +382,7 @@ def _blocks(model, wrench, Q, K, lanes, out):
             th, d, cs = TD[i, 0], TD[i, 1], CS[i]
             w_p, al_p, a_p = S[i, W], S[i, AL], S[i, A]                 # the parent
             w, al, a, r = S[i + 1, W], S[i + 1, AL], S[i + 1, A], S[i + 1, R]
-            f_m, n_m, t1, t2 = S[i + 1, F], S[i + 1, NM], S[i + 1, T1], S[i + 1, T2]
+            f_m, n_m, t1, t2 = S[i + 1, FM], S[i + 1, NM], S[i + 1, T1], S[i + 1, T2]
             # the parent's side of (21): t2 = a_{i-1} + al_{i-1} x r_i + w_{i-1} x (w_{i-1} x r_i)
             _zero(t1, K, L)
             _copy(a_p, t2, K, L)
@@ -413,7 +413,7 @@ def _blocks(model, wrench, Q, K, lanes, out):
             _cross(w, t1, n_m, K, L)                                        # (31), (32)
         # ---- the backward step, tip to base: the wrench on body i+1 from body i ----------
         for i in range(N - 1, -1, -1):
-            f, n, f_m, n_m = S[i + 1, FW], S[i + 1, NW], S[i + 1, F], S[i + 1, NM]
+            f, n, f_m, n_m = S[i + 1, FW], S[i + 1, NW], S[i + 1, FM], S[i + 1, NM]
             if i == N - 1:              # f_{N+1}, n_{N+1}: what the tip exerts, in frame N
                 _constant(f, f_tip, K, L)
                 _constant(n, n_tip, K, L)
