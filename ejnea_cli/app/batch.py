@@ -26,12 +26,12 @@ from pathlib import Path
 
 from ..core.cores import CORES, set_cores
 from ..core.errors import OutputError, SpecError
-from ..core.registry import CONNECT_TIMEOUT, RESULT_FORMATS
+from ..core.registry import CONNECT_TIMEOUT, PROFILES, RESULT_FORMATS
 from ..io.results import atomic_file
 from ..io.specs import Node, load_robot, load_trajectory, read_yaml
 from .pipeline import Stopped, feedforward_to_file
 
-MANIFEST_FIELDS = ("output_dir", "format", "jobs")
+MANIFEST_FIELDS = ("output_dir", "format", "profile", "jobs")
 JOB_FIELDS = ("robot", "trajectory")
 SUMMARY_COLUMNS = ("job", "robot", "trajectory", "status", "error", "samples",
                    "max_phi_deg", "peak_tau", "max_diff_pct", "output")
@@ -47,6 +47,7 @@ class Job:
     plot_dir: str | None = None
     entry: str = ""     # where the job comes from, e.g. 'jobs[1]' of the manifest
     threads: int | None = None   # engine threads for this job (None: the process's setting)
+    profile: str = "default"     # the MCAP profile (registry.PROFILES)
 
 
 @dataclass
@@ -68,6 +69,7 @@ class Batch:
     output_dir: Path
     fmt: str
     jobs: list = field(default_factory=list)
+    profile: str = "default"
 
 
 class Interrupted(KeyboardInterrupt):
@@ -100,10 +102,13 @@ def load_manifest(path, plot=False) -> Batch:
     data, source, base = read_yaml(path, "manifest")
     top = Node(data, source)
     top.check_keys(MANIFEST_FIELDS, required=("output_dir", "jobs"))
-    fmt = data.get("format", "csv")
-    if not isinstance(fmt, str) or fmt.lower() not in RESULT_FORMATS:
+    fmt = data.get("format")
+    if fmt is not None and (not isinstance(fmt, str) or fmt.lower() not in RESULT_FORMATS):
         raise top.error("format", f"unknown format {fmt!r} (valid: {', '.join(RESULT_FORMATS)})")
-    fmt = fmt.lower()
+    profile = data.get("profile")
+    if profile is not None and not isinstance(profile, str):
+        raise top.error("profile", f"unknown profile {profile!r} (valid: {', '.join(PROFILES)})")
+    fmt, profile = job_format(fmt, profile, "profile", source)
     raw_dir = top.string("output_dir")
     out_dir = Path(raw_dir)
     out_dir = out_dir if out_dir.is_absolute() else base / out_dir
@@ -116,10 +121,24 @@ def load_manifest(path, plot=False) -> Batch:
         robots = _expand(entry.string("robot"), base, entry, "robot", itself)
         trajs = _expand(entry.string("trajectory"), base, entry, "trajectory", itself)
         pairs += [(r, t, f"jobs[{i}]") for r in robots for t in trajs]
-    return plan(pairs, out_dir, fmt, plot, source)
+    return plan(pairs, out_dir, fmt, plot, source, profile)
 
 
-def plan(pairs, output_dir, fmt, plot=False, source="batch") -> Batch:
+def job_format(fmt=None, profile=None, field="profile", source="batch"):
+    """The (format, profile) of a batch's outputs: the profile 'default' unless given, the
+    format csv unless given, or mcap with the profile ros2 (an MCAP profile: csv with it
+    is an error). Raises SpecError naming `field` of `source`."""
+    profile = (profile or PROFILES[0]).lower()
+    if profile not in PROFILES:
+        raise SpecError(source, field, f"unknown profile {profile!r} (valid: {', '.join(PROFILES)})")
+    fmt = (fmt or ("mcap" if profile == "ros2" else "csv")).lower()
+    if profile == "ros2" and fmt != "mcap":
+        raise SpecError(source, field, f"the profile ros2 is an MCAP profile: it needs the "
+                                       f"format mcap, not {fmt}")
+    return fmt, profile
+
+
+def plan(pairs, output_dir, fmt, plot=False, source="batch", profile="default") -> Batch:
     """Jobs for (robot, trajectory[, entry]) pairs, named <robot stem>__<trajectory stem>.
     The same pair twice is one job; two different pairs with one name are an error."""
     output_dir = Path(output_dir)
@@ -138,10 +157,10 @@ def plan(pairs, output_dir, fmt, plot=False, source="batch") -> Batch:
                             f"'{other.robot}' with trajectory '{other.trajectory}'; "
                             "rename one of the files")
         job = Job(name, str(r), str(t), str(output_dir / f"{name}.{fmt}"), fmt,
-                  str(output_dir / name) if plot else None, entry)
+                  str(output_dir / name) if plot else None, entry, profile=profile)
         seen[name] = (key, job)
         jobs.append(job)
-    return Batch(output_dir, fmt, jobs)
+    return Batch(output_dir, fmt, jobs, profile)
 
 
 # ---- one job, in a worker ---------------------------------------------------------------
@@ -200,7 +219,7 @@ def run_job(job: Job) -> JobResult:
         with _engine_threads(job.threads):
             s = feedforward_to_file(robot, traj, job.output, job.fmt,
                                     (job.robot, job.trajectory), job.plot_dir,
-                                    stop=lambda: _STOP)
+                                    stop=lambda: _STOP, profile=job.profile)
     except Stopped:
         res.status = "interrupted"
         return res

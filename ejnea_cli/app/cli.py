@@ -16,11 +16,12 @@ from ..core.control import Gains, run
 from ..core.errors import OutputError, SpecError
 from ..core.model import Robot
 from ..core.nominal import check_pair
-from ..core.registry import (CONNECT_TIMEOUT, FIGURE_FORMATS, MAX_STEP, POLES, RESULT_FORMATS,
-                             TRACK, VERSION)
-from ..io.results import output_format
+from ..core.registry import (CONNECT_TIMEOUT, FIGURE_FORMATS, MAX_STEP, POLES, PROFILES,
+                             RESULT_FORMATS, TRACK, VERSION)
+from ..io.results import output_format, output_target
 from ..io.specs import load_any, load_gains, load_robot, load_trajectory
-from .batch import Interrupted, load_manifest, plan, run_batch, summary_table, write_summary
+from .batch import (Interrupted, job_format, load_manifest, plan, run_batch, summary_table,
+                    write_summary)
 from .pipeline import feedforward_to_file, write_result
 
 
@@ -77,20 +78,26 @@ def main():
 @main.command()
 @click.argument("robot")
 @click.argument("trajectory")
-@click.option("-o", "--output", required=True, metavar="OUT.csv|OUT.mcap",
-              help="Result file; the format comes from the extension unless --format is given.")
+@click.option("-o", "--output", required=True, metavar="OUT.csv|OUT.mcap|DIR/",
+              help="Result file; the format comes from the extension unless --format is given. "
+                   "DIR/ (ending in '/') with --profile ros2: a rosbag2 bag directory.")
 @click.option("--format", "fmt", type=click.Choice(RESULT_FORMATS, case_sensitive=False),
               help="Output format (default: from the extension).")
+@click.option("--profile", type=click.Choice(PROFILES, case_sensitive=False),
+              help="MCAP profile: 'default' (a JSON channel of every quantity and "
+                   "/ejnea/joint_states) or 'ros2' (only standard ROS 2 messages in CDR, for "
+                   "ros2 bag play and rosbags); default 'default'.")
 @click.option("--plot", "plot_to", metavar="DIR|FILE.pdf",
               help="Also draw the seed's Figs. 1-5 of the result: PNG files in DIR, or the "
                    "pages of one FILE.pdf.")
 @reports_errors
-def feedforward(robot, trajectory, output, fmt, plot_to):
+def feedforward(robot, trajectory, output, fmt, profile, plot_to):
     """Nominal motor torque tau_d, motor positions, deflections and the rigid-vs-elastic
     torque difference of ROBOT along TRAJECTORY (both YAML specs)."""
-    fmt = output_format(output, fmt)
+    target = output_target(output, fmt, profile)
     rob, traj = load_robot(robot), load_trajectory(trajectory)
-    summary = feedforward_to_file(rob, traj, output, fmt, (robot, trajectory), plot_to)
+    summary = feedforward_to_file(rob, traj, output, target.fmt, (robot, trajectory), plot_to,
+                                  profile=target.profile)
     click.echo(f"wrote {output}: {summary.line()}")
     if plot_to:
         click.echo(_wrote_figures(summary.figures, plot_to))
@@ -175,7 +182,9 @@ def describe(spec, path) -> str:
 @click.argument("trajectories", nargs=-1)
 @click.option("-o", "--output-dir", metavar="DIR", help="Output directory (shorthand form).")
 @click.option("--format", "fmt", type=click.Choice(RESULT_FORMATS, case_sensitive=False),
-              help="Output format (shorthand form; default csv).")
+              help="Output format (shorthand form; default csv, or mcap with --profile ros2).")
+@click.option("--profile", type=click.Choice(PROFILES, case_sensitive=False),
+              help="MCAP profile of every output (shorthand form; see `feedforward`).")
 @click.option("-j", "--jobs", "workers", type=click.IntRange(min=1), metavar="N",
               help="Parallel workers (default: the machine's cores).")
 @click.option("--scheduler", metavar="ADDRESS",
@@ -189,8 +198,8 @@ def describe(spec, path) -> str:
               help="Skip jobs whose output file exists (resumes an interrupted batch).")
 @click.option("--plot", "plot", is_flag=True, help="Also draw each job's figures into DIR/<job>/.")
 @reports_errors
-def batch(manifest, robot, trajectories, output_dir, fmt, workers, scheduler, connect_timeout,
-          skip_existing, plot):
+def batch(manifest, robot, trajectories, output_dir, fmt, profile, workers, scheduler,
+          connect_timeout, skip_existing, plot):
     """Run many feedforward jobs: MANIFEST.yaml, or --robot R.yaml TRAJ.yaml... -o DIR.
 
     Writes DIR/<robot stem>__<trajectory stem>.<format> per job (the bytes `ejnea
@@ -202,12 +211,14 @@ def batch(manifest, robot, trajectories, output_dir, fmt, workers, scheduler, co
             raise click.UsageError("the shorthand form needs --robot R.yaml TRAJ.yaml... -o DIR")
         if os.path.exists(output_dir) and not os.path.isdir(output_dir):
             raise OutputError(f"{output_dir}: exists and is not a directory")
-        job_set = plan([(robot, t) for t in trajs], output_dir, (fmt or "csv").lower(), plot,
-                       "command line")
+        fmt, profile = job_format(fmt, profile, "--profile", "command line")
+        job_set = plan([(robot, t) for t in trajs], output_dir, fmt, plot, "command line",
+                       profile)
     else:
-        if not manifest or trajectories or output_dir or fmt:
-            raise click.UsageError("give MANIFEST.yaml (which sets output_dir and format), or "
-                                   "--robot R.yaml TRAJ.yaml... -o DIR [--format F]")
+        if not manifest or trajectories or output_dir or fmt or profile:
+            raise click.UsageError("give MANIFEST.yaml (which sets output_dir, format and "
+                                   "profile), or --robot R.yaml TRAJ.yaml... -o DIR "
+                                   "[--format F] [--profile P]")
         job_set = load_manifest(manifest, plot)
     out = job_set.output_dir
     if out.exists() and not out.is_dir():

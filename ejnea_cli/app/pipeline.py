@@ -17,18 +17,22 @@ from ..core.cores import cores, set_cores
 from ..core.model import Robot
 from ..core.nominal import check_pair, feedforward_chunks
 from ..core.registry import CHUNK, FEEDFORWARD
-from ..io.results import atomic_file, write_csv, write_mcap
+from ..io.results import (atomic_dir, atomic_file, bag_file_name, is_bag_dir, write_csv,
+                          write_mcap, write_mcap_ros2)
+from ..io.ros2 import bag_metadata
 
 
 class Stopped(Exception):
     """Raised into a run by `stop_between_chunks` when its `stop()` says so."""
 
 
-def feedforward_to_file(robot, traj, output, fmt, attachments=(), plot_dir=None, stop=None):
-    """What `ejnea feedforward ROBOT TRAJ -o OUTPUT [--plot PLOT_DIR]` does: compute the
-    feedforward of `robot` along `traj`, write it atomically to `output` (the same bytes)
-    and, if asked, draw the figures into `plot_dir`; returns the run's Summary.  `stop`:
-    a function asked between chunks, True ends the run (Stopped, nothing written)."""
+def feedforward_to_file(robot, traj, output, fmt, attachments=(), plot_dir=None, stop=None,
+                        profile="default"):
+    """What `ejnea feedforward ROBOT TRAJ -o OUTPUT [--profile PROFILE] [--plot PLOT_DIR]`
+    does: compute the feedforward of `robot` along `traj`, write it atomically to `output`
+    (the same bytes; see `write_result` for the profile and bag directories) and, if
+    asked, draw the figures into `plot_dir`; returns the run's Summary.  `stop`: a
+    function asked between chunks, True ends the run (Stopped, nothing written)."""
     check_pair(robot, traj)
     summary = Summary(robot)
     chunks = feedforward_chunks(robot, traj)
@@ -43,7 +47,7 @@ def feedforward_to_file(robot, traj, output, fmt, attachments=(), plot_dir=None,
             watched = collected.watch(watched)
         if stop is not None:
             watched = _stoppable(watched, stop)
-        write_result(output, fmt, watched, robot, traj, attachments)
+        write_result(output, fmt, watched, robot, traj, attachments, profile=profile)
     if plot_dir is not None:
         t, series = collected.result()
         summary.figures = plotting.save(plotting.figures(t, series, plotting.meta_for(robot, traj)),
@@ -60,11 +64,29 @@ def _stoppable(chunks, stop):
         raise Stopped
 
 
-def write_result(path, fmt, chunks, robot, traj, attachments=(), kind=FEEDFORWARD, extra=None):
-    """Write a result (feedforward or tracking) atomically as CSV or MCAP."""
+def write_result(path, fmt, chunks, robot, traj, attachments=(), kind=FEEDFORWARD, extra=None,
+                 profile="default"):
+    """Write a result (feedforward or tracking) atomically as CSV or MCAP.  A feedforward
+    MCAP takes `profile` "default" or "ros2"; with "ros2", a `path` str ending in '/' is
+    a rosbag2 bag directory: DIR/metadata.yaml and DIR/<DIR name>_0.mcap, built under a
+    temporary name and renamed into place (DIR absent or empty)."""
+    if profile == "ros2":
+        if kind is not FEEDFORWARD or fmt != "mcap":
+            raise ValueError("the ros2 profile is for a feedforward result in MCAP")
+        if is_bag_dir(path):
+            with atomic_dir(path) as bag:
+                name = bag_file_name(path)
+                with open(bag / name, "wb") as file, written_behind(file) as f:
+                    info = write_mcap_ros2(f, chunks, robot, traj, attachments)
+                (bag / "metadata.yaml").write_text(bag_metadata(name, info), encoding="utf-8")
+            return
+    elif profile != "default":
+        raise ValueError(f"unknown profile {profile!r}")
     with atomic_file(path) as file, written_behind(file) as f:
         if fmt == "csv":
             write_csv(f, chunks, robot.N, kind.names)
+        elif profile == "ros2":
+            write_mcap_ros2(f, chunks, robot, traj, attachments)
         else:
             write_mcap(f, chunks, robot, traj, attachments, kind, extra)
 

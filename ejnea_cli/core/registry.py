@@ -77,6 +77,35 @@ def column_names(N: int, names) -> list:
     return ["t"] + [f"{q}_{i}" for q in names for i in range(1, N + 1)]
 
 
+# ROS 2: the channels of a feedforward result as ROS 2 tools read them.  Every feedforward
+# .mcap has /ejnea/joint_states; the `ros2` profile (`--profile ros2`) has only CDR
+# channels of standard message types: two sensor_msgs/msg/JointState topics (which
+# quantity is the position, velocity and effort of each) and one
+# std_msgs/msg/Float64MultiArray topic /ejnea/<quantity> for each of the other quantities.
+class JointStateTopic(NamedTuple):
+    topic: str
+    position: str
+    velocity: str
+    effort: str
+
+
+JOINT_STATES = JointStateTopic("/ejnea/joint_states", "theta_m", "dtheta_m", "tau")
+LINK_STATES = JointStateTopic("/ejnea/link_states", "q", "dq", "tau_e")
+ROS2_JOINT_STATES = (JOINT_STATES, LINK_STATES)
+ROS2_ARRAYS = ("ddq", "d3q", "d4q", "ddtheta_m", "phi", "dtau_e", "ddtau_e", "tau_rigid",
+               "tau_diff")
+ROS2_ARRAY_LABEL = "joints"   # the one MultiArrayDimension: label, size = stride = N
+
+
+def ros2_array_topic(quantity: str) -> str:
+    return f"/ejnea/{quantity}"
+
+
+# MCAP profiles of a feedforward .mcap (--profile): "default" is the MCAP profile "" with
+# the JSON channel and /ejnea/joint_states; "ros2" is the MCAP profile "ros2" (a bare
+# file, or a rosbag2 bag directory for -o DIR/)
+PROFILES = ("default", "ros2")
+
 RESULT_FORMATS = ("csv", "mcap")          # result files, by extension or --format
 FIGURE_FORMATS = ("png", "pdf", "svg")    # figures, by extension or --format
 

@@ -1,27 +1,38 @@
-"""Result files: CSV and MCAP, written in chunks and atomically.
+"""Result files: CSV and MCAP (in the default or the `ros2` profile), written in chunks
+and atomically, and read back.
 
 A file is written under a temporary name beside its destination and renamed
 into place only when complete, so a failed or killed run never leaves a
-half-written file and never touches an existing one.
+half-written file and never touches an existing one; a rosbag2 bag directory likewise
+(`atomic_dir`).
 """
 from __future__ import annotations
 
+import errno
 import json
 import os
-import struct
+import shutil
 import tempfile
 from contextlib import contextmanager
 from functools import partial
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 from mcap.reader import make_reader
 
 from ..core.cores import cores, on_all_cores
 from ..core.errors import OutputError
-from ..core.registry import FEEDFORWARD, RESULT_FORMATS, TRACK, VERSION, column_names, kind_of
+from ..core.registry import (FEEDFORWARD, JOINT_STATES, PROFILES, RESULT_FORMATS, ROS2_ARRAY_LABEL,
+                             ROS2_ARRAYS, ROS2_JOINT_STATES, TRACK, VERSION, column_names,
+                             kind_of, ros2_array_topic)
 from .compiled import format_kernel
 from .mcapw import BulkWriter
+from .ros2 import (CHANNEL_METADATA, FLOAT64_MULTI_ARRAY, JOINT_STATE, JOINT_STATE_MSGDEF, MSGDEFS,
+                   BagInfo, Frame, float64_multi_array_template, joint_state_messages,
+                   joint_state_template, stamps)
+
+JOINT_STATES_TOPIC = JOINT_STATES.topic
 
 
 def output_format(path, fmt=None) -> str:
@@ -61,6 +72,86 @@ def atomic_file(path):
         if isinstance(e, OSError) and e.filename in (None, tmp, str(path)):
             raise OutputError(f"{path}: cannot write: {e.strerror or e}") from None
         raise
+
+
+def is_bag_dir(path) -> bool:
+    """Whether `-o PATH` names a rosbag2 bag directory: a path (a str) ending in '/'."""
+    return isinstance(path, str) and path.endswith(("/", os.sep))
+
+
+def bag_file_name(path) -> str:
+    """The MCAP file of a bag directory, as `ros2 bag record` names it: <DIR name>_0.mcap."""
+    return f"{Path(path).name}_0.mcap"
+
+
+def check_bag_dir(path):
+    """A bag directory is written only where nothing is: absent, or an empty directory."""
+    p = Path(path)
+    if p.exists() or p.is_symlink():
+        if not p.is_dir():
+            raise OutputError(f"{path}: exists and is not a directory")
+        try:
+            empty = next(os.scandir(p), None) is None
+        except OSError as e:
+            raise OutputError(f"{path}: cannot write: {e.strerror or e}") from None
+        if not empty:
+            raise OutputError(f"{path}: exists and is not empty (a bag is written only into a "
+                              "new or empty directory)")
+
+
+@contextmanager
+def atomic_dir(path):
+    """A new directory (a Path) that becomes `path` only if the block completes: it is
+    built under a temporary name beside `path` and renamed into place, so `path` appears
+    complete or not at all. `path` must be absent or an empty directory."""
+    check_bag_dir(path)
+    target = Path(path)
+    try:
+        tmp = tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".part",
+                               dir=target.parent or ".")
+    except OSError as e:
+        raise OutputError(f"{path}: cannot write: {e.strerror or e}") from None
+    try:
+        yield Path(tmp)
+        os.chmod(tmp, 0o777 & ~_UMASK)
+        os.rename(tmp, target)      # replaces an empty directory, never a non-empty one
+    except BaseException as e:
+        shutil.rmtree(tmp, ignore_errors=True)
+        if isinstance(e, OSError) and (e.filename is None or str(e.filename).startswith(tmp)
+                                       or e.filename == str(target)):
+            if e.errno in (errno.ENOTEMPTY, errno.EEXIST):
+                raise OutputError(f"{path}: exists and is not empty") from None
+            raise OutputError(f"{path}: cannot write: {e.strerror or e}") from None
+        raise
+
+
+class Target(NamedTuple):
+    """What `-o PATH [--format F] [--profile P]` writes."""
+    fmt: str        # one of RESULT_FORMATS
+    profile: str    # one of PROFILES
+    bag: bool       # a rosbag2 bag directory (PATH ends in '/')
+
+
+def output_target(path, fmt=None, profile=None) -> Target:
+    """The format, profile and form of a result at `path`; OutputError (naming `path`)
+    for a combination that is not one: an unknown profile, the ros2 profile for a CSV
+    file, a bag directory without the ros2 profile or one that exists and is not empty."""
+    profile = (profile or PROFILES[0]).lower()
+    if profile not in PROFILES:
+        raise OutputError(f"{path}: unknown profile {profile!r} (valid: {', '.join(PROFILES)})")
+    if is_bag_dir(path):
+        if profile != "ros2":
+            raise OutputError(f"{path}: a directory (a path ending in '/') is written as a "
+                              "rosbag2 bag, which needs the profile ros2 (--profile ros2)")
+        if fmt and fmt.lower() != "mcap":
+            raise OutputError(f"{path}: a rosbag2 bag holds MCAP, not {fmt.lower()}")
+        check_bag_dir(path)
+        return Target("mcap", profile, True)
+    fmt = output_format(path, fmt)
+    if profile == "ros2" and fmt != "mcap":
+        raise OutputError(f"{path}: the profile ros2 is an MCAP profile: write OUT.mcap or "
+                          f"a bag directory DIR/, not {fmt}")
+    return Target(fmt, profile, False)
 
 
 def _read_umask():
@@ -197,55 +288,6 @@ def metadata(robot, traj, kind=FEEDFORWARD, extra=None) -> dict:
     return meta
 
 
-JOINT_STATES_TOPIC = "/ejnea/joint_states"
-JOINT_STATE = "sensor_msgs/msg/JointState"
-# The full ROS 2 definition, dependencies after a line of 80 '=' (the ros2msg convention).
-JOINT_STATE_MSGDEF = "\n".join([
-    "std_msgs/Header header", "string[] name", "float64[] position", "float64[] velocity",
-    "float64[] effort", "=" * 80, "MSG: std_msgs/Header",
-    "builtin_interfaces/Time stamp", "string frame_id", "=" * 80,
-    "MSG: builtin_interfaces/Time", "int32 sec", "uint32 nanosec", ""])
-
-
-def joint_state_messages(names, t, position, velocity, effort):
-    """sensor_msgs/msg/JointState in ROS 2 CDR (little endian), one message per sample,
-    as one (T, size) uint8 array: every message has the same layout (the names and N are
-    fixed), so a template is filled column-wise, with no loop over samples.
-
-    Layout (alignment counted from the end of the 4-byte encapsulation header):
-    int32 sec, uint32 nanosec, string frame_id "", uint32 count + each name as uint32
-    length + bytes + NUL (aligned to 4), then position, velocity, effort: uint32 count,
-    padding to 8, float64 x N."""
-    N = len(names)
-    body = bytearray(8) + struct.pack("<I", 1) + b"\0"        # stamp, frame_id ""
-
-    def align(n):
-        body.extend(bytes(-len(body) % n))
-
-    align(4)
-    body += struct.pack("<I", N)
-    for name in names:
-        align(4)
-        text = name.encode() + b"\0"
-        body += struct.pack("<I", len(text)) + text
-    starts = []
-    for _ in range(3):
-        align(4)
-        body += struct.pack("<I", N)
-        align(8)
-        starts.append(4 + len(body))
-        body += bytes(8 * N)
-    template = np.frombuffer(b"\x00\x01\x00\x00" + bytes(body), np.uint8)
-    T = len(t)
-    msgs = np.tile(template, (T, 1))
-    ns = np.round(np.asarray(t) * 1e9).astype(np.int64)
-    msgs[:, 4:8] = (ns // 1_000_000_000).astype("<i4").view(np.uint8).reshape(T, 4)
-    msgs[:, 8:12] = (ns % 1_000_000_000).astype("<u4").view(np.uint8).reshape(T, 4)
-    for start, x in zip(starts, (position, velocity, effort)):
-        msgs[:, start:start + 8 * N] = np.asarray(x, "<f8").view(np.uint8).reshape(T, 8 * N)
-    return msgs
-
-
 # zstd level 1, not the library's default 3, with a 2^17-byte window (a chunk is 2^20)
 # and a 2^12-entry hash table: on these messages it compresses 2.9 times as fast as
 # level 3, and the file is 11 % smaller.
@@ -268,8 +310,7 @@ def write_mcap(f, chunks, robot, traj, attachments=(), kind=FEEDFORWARD, extra=N
     Messages go to the file in bulk: text formatted in compiled code, records and chunks
     built with arrays (`mcapw`, the same bytes as mcap's own Writer)."""
     N = robot.N
-    w = BulkWriter(f, zstd_level=ZSTD_LEVEL, zstd_params=ZSTD_PARAMS, threads=cores())
-    w.start(profile="", library=f"ejnea {VERSION}")
+    w = _writer(f, "")
     schema = w.register_schema(kind.schema_name, "jsonschema",
                                json.dumps(message_schema(robot, kind)).encode())
     channel = w.register_channel(kind.topic, "json", schema)
@@ -295,6 +336,18 @@ def write_mcap(f, chunks, robot, traj, attachments=(), kind=FEEDFORWARD, extra=N
             lo = hi
         seq += T
     w.add_metadata("ejnea", metadata(robot, traj, kind, extra))
+    _attach_inputs(w, robot, attachments)
+    w.finish()
+
+
+def _writer(f, profile):
+    w = BulkWriter(f, zstd_level=ZSTD_LEVEL, zstd_params=ZSTD_PARAMS, threads=cores())
+    w.start(profile=profile, library=f"ejnea {VERSION}")
+    return w
+
+
+def _attach_inputs(w, robot, attachments):
+    """Attach the input files (the specs, and the robot's URDF if any)."""
     urdf = robot.source.get("urdf")
     for path in list(attachments) + ([urdf] if urdf else []):
         if isinstance(path, (str, os.PathLike)):
@@ -303,7 +356,57 @@ def write_mcap(f, chunks, robot, traj, attachments=(), kind=FEEDFORWARD, extra=N
             stamp = p.stat().st_mtime_ns       # the file's own time: reruns give the same bytes
             w.add_attachment(create_time=stamp, log_time=stamp, name=p.name, media_type=kind,
                              data=p.read_bytes())
+
+
+def ros2_topics(robot):
+    """The channels of the `ros2` profile in file order: (topic, message type, template),
+    and the feedforward quantities that fill the templates' arrays, in order."""
+    topics, fields = [], []
+    for js in ROS2_JOINT_STATES:
+        topics.append((js.topic, JOINT_STATE, joint_state_template(robot.joint_names)))
+        fields += [js.position, js.velocity, js.effort]
+    array = float64_multi_array_template(robot.N, ROS2_ARRAY_LABEL)
+    for q in ROS2_ARRAYS:
+        topics.append((ros2_array_topic(q), FLOAT64_MULTI_ARRAY, array))
+        fields.append(q)
+    return topics, fields
+
+
+def write_mcap_ros2(f, chunks, robot, traj, attachments=()) -> BagInfo:
+    """A feedforward result in the MCAP profile `ros2`: only CDR channels of standard
+    ROS 2 types, schemas their full `ros2msg` definitions (see `registry` for the topics).
+    Every channel has one message per sample, log_time = publish_time = header stamp
+    (JointState) = t in ns, sequence = the sample's index; the messages are in time order,
+    sample by sample. Metadata 'ejnea', the input files attached. Messages go to the file
+    in bulk: one CDR template per sample filled column-wise (`ros2.Frame`), records and
+    chunks built with arrays (`mcapw`). Returns what a bag's metadata.yaml needs."""
+    topics, fields = ros2_topics(robot)
+    w = _writer(f, "ros2")
+    schemas, channels = {}, []
+    for topic, msgtype, _ in topics:
+        if msgtype not in schemas:
+            schemas[msgtype] = w.register_schema(msgtype, "ros2msg", MSGDEFS[msgtype].encode())
+        channels.append(w.register_channel(topic, "cdr", schemas[msgtype], CHANNEL_METADATA))
+    frame = Frame(tp for _, _, tp in topics)
+    ids, C = np.array(channels), len(channels)
+    seq, start, end = 0, None, 0
+    for part in chunks:
+        T = len(part.t)
+        if T == 0:
+            continue
+        ns = stamps(part.t)
+        msgs = frame.fill(ns, [getattr(part, q) for q in fields])
+        w.add_messages(np.tile(ids, T), np.repeat(ns, C), np.repeat(ns, C),
+                       np.repeat(np.arange(seq, seq + T, dtype=np.uint32), C),
+                       msgs.reshape(-1), frame.message_ends(T))
+        start = int(ns[0]) if start is None else start
+        end = int(ns[-1])
+        seq += T
+    w.add_metadata("ejnea", metadata(robot, traj, FEEDFORWARD, {"profile": "ros2"}))
+    _attach_inputs(w, robot, attachments)
     w.finish()
+    return BagInfo(tuple((topic, msgtype) for topic, msgtype, _ in topics), seq,
+                   start or 0, end)
 
 
 # ---- reading back ----------------------------------------------------------------------
