@@ -118,7 +118,8 @@ def feedforward(robot, trajectory, output, fmt, profile, plot_to):
                    "'joint i', revolute).")
 @reports_errors
 def plot(result, output, fmt, which, robot):
-    """Draw the figures of a RESULT.csv|RESULT.mcap.
+    """Draw the figures of a RESULT.csv|RESULT.mcap (or a bag directory of `feedforward
+    --profile ros2`).
 
     A result of `ejnea feedforward` gets the seed paper's five figures: 1 positions q_d,
     2 velocities q_d', 3 deflections phi_d = theta_m,d - q_d, 4 motor torques tau_d,

@@ -400,9 +400,10 @@ def load(path, robot=None):
     Robot, e.g. from load_robot) supplies joint names and types (and the robot name if the
     file has none); its joint count must match."""
     path = Path(path)
-    if path.suffix.lower() not in (".csv", ".mcap"):
+    if path.suffix.lower() not in (".csv", ".mcap") and not path.is_dir():
         raise OutputError(f"{path}: not an ejnea result file (expected a .csv or .mcap "
-                          "result of 'ejnea feedforward', 'ejnea track' or 'ejnea simulate')")
+                          "result of 'ejnea feedforward', 'ejnea track' or 'ejnea simulate', "
+                          "or a bag directory of 'ejnea feedforward --profile ros2')")
     if path.suffix.lower() == ".csv" and path.is_file() and _header_only(path):
         raise OutputError(f"{path}: not an ejnea result file (no samples)")
     with warnings.catch_warnings():          # e.g. numpy's 'no data': the error says it

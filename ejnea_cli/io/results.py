@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
+import yaml
 from mcap.reader import make_reader
 
 from ..core.cores import cores, on_all_cores
@@ -358,14 +359,15 @@ def _attach_inputs(w, robot, attachments):
                              data=p.read_bytes())
 
 
-def ros2_topics(robot):
-    """The channels of the `ros2` profile in file order: (topic, message type, template),
-    and the feedforward quantities that fill the templates' arrays, in order."""
+def ros2_topics(names):
+    """The channels of the `ros2` profile for joints `names`, in file order: (topic,
+    message type, template), and the feedforward quantities that fill the templates'
+    arrays, in order."""
     topics, fields = [], []
     for js in ROS2_JOINT_STATES:
-        topics.append((js.topic, JOINT_STATE, joint_state_template(robot.joint_names)))
+        topics.append((js.topic, JOINT_STATE, joint_state_template(names)))
         fields += [js.position, js.velocity, js.effort]
-    array = float64_multi_array_template(robot.N, ROS2_ARRAY_LABEL)
+    array = float64_multi_array_template(len(names), ROS2_ARRAY_LABEL)
     for q in ROS2_ARRAYS:
         topics.append((ros2_array_topic(q), FLOAT64_MULTI_ARRAY, array))
         fields.append(q)
@@ -380,7 +382,7 @@ def write_mcap_ros2(f, chunks, robot, traj, attachments=()) -> BagInfo:
     sample by sample. Metadata 'ejnea', the input files attached. Messages go to the file
     in bulk: one CDR template per sample filled column-wise (`ros2.Frame`), records and
     chunks built with arrays (`mcapw`). Returns what a bag's metadata.yaml needs."""
-    topics, fields = ros2_topics(robot)
+    topics, fields = ros2_topics(list(robot.joint_names))
     w = _writer(f, "ros2")
     schemas, channels = {}, []
     for topic, msgtype, _ in topics:
@@ -412,17 +414,35 @@ def write_mcap_ros2(f, chunks, robot, traj, attachments=()) -> BagInfo:
 # ---- reading back ----------------------------------------------------------------------
 
 def read_result(path):
-    """(t, {quantity: (T, N)}, metadata) from an ejnea CSV or MCAP file."""
+    """(t, {quantity: (T, N)}, metadata) from an ejnea CSV or MCAP file (either profile)
+    or a rosbag2 bag directory written by ejnea."""
     path = Path(path)
-    fmt = output_format(path)
-    if not path.is_file():
+    bag = path.is_dir()
+    fmt = "mcap" if bag else output_format(path)
+    if not bag and not path.is_file():
         raise OutputError(f"{path}: no such file")
     try:
+        if bag:
+            return _read_bag(path)
         return _read_csv(path) if fmt == "csv" else _read_mcap(path)
     except OutputError:
         raise
     except Exception as e:  # a damaged or foreign file: say so in one line
         raise OutputError(f"{path}: not an ejnea result file ({type(e).__name__}: {e})") from None
+
+
+def _read_bag(path):
+    """The result in a bag directory: its metadata.yaml names one MCAP file."""
+    if not (path / "metadata.yaml").is_file():
+        raise OutputError(f"{path}: a directory without metadata.yaml (not a rosbag2 bag)")
+    info = yaml.safe_load((path / "metadata.yaml").read_text(encoding="utf-8"))
+    files = info["rosbag2_bagfile_information"]["relative_file_paths"]
+    if len(files) != 1 or Path(files[0]).suffix != ".mcap":
+        raise OutputError(f"{path}: not an ejnea bag (one MCAP file expected, it lists "
+                          f"{len(files)} files)")
+    t, series, meta = _read_mcap(path / Path(files[0]).name)
+    meta["file"] = str(path)
+    return t, series, meta
 
 
 def _read_csv(path):
@@ -449,6 +469,8 @@ def _read_mcap(path):
         for m in reader.iter_metadata():
             if m.name == "ejnea":
                 meta = dict(m.metadata)
+        if reader.get_header().profile == "ros2":
+            return _read_ros2(reader, path, meta)
         topics = [FEEDFORWARD.topic, TRACK.topic]
         rows = [json.loads(msg.data) for _, _, msg in reader.iter_messages(topics=topics)]
     if not rows:
@@ -460,3 +482,43 @@ def _read_mcap(path):
             meta[k] = json.loads(meta[k])
     meta["file"] = str(path)
     return t, series, meta
+
+
+def _read_ros2(reader, path, meta):
+    """A feedforward result in the `ros2` profile: each topic's messages stacked into a
+    (T, size) array (they have one layout), the values taken from the template's places,
+    and the messages checked to be exactly the template filled with them."""
+    if "joint_names" not in meta:
+        raise OutputError(f"{path}: not an ejnea result file (no 'ejnea' metadata)")
+    names = json.loads(meta["joint_names"])
+    topics, fields = ros2_topics(names)
+    data = {topic: [] for topic, _, _ in topics}
+    times = {topic: [] for topic, _, _ in topics}
+    for _, channel, msg in reader.iter_messages(topics=list(data)):
+        data[channel.topic].append(msg.data)
+        times[channel.topic].append(msg.log_time)
+    ns = np.array(times[topics[0][0]], np.int64)
+    if len(ns) == 0:
+        raise OutputError(f"{path}: not an ejnea result file (no messages on {topics[0][0]})")
+    series, values = {}, iter(fields)
+    for topic, _, template in topics:
+        size = len(template.data)
+        if len(data[topic]) != len(ns) or any(len(d) != size for d in data[topic]) \
+                or times[topic] != times[topics[0][0]]:
+            raise OutputError(f"{path}: not an ejnea result file ({topic} does not have one "
+                              f"message of {size} bytes per sample)")
+        msgs = np.frombuffer(b"".join(data[topic]), np.uint8).reshape(len(ns), size)
+        got = []
+        for offset in template.arrays:
+            x = np.ascontiguousarray(msgs[:, offset:offset + 8 * len(names)]).view("<f8")
+            got.append(x.astype(np.float64))
+            series[next(values)] = got[-1]
+        if not np.array_equal(Frame([template]).fill(ns, got), msgs):
+            raise OutputError(f"{path}: not an ejnea result file ({topic} holds other "
+                              "messages than ejnea writes)")
+    series = {q: series[q] for q in FEEDFORWARD.names}
+    for k in ("joint_names", "joint_types", "units"):
+        if k in meta:
+            meta[k] = json.loads(meta[k])
+    meta["file"] = str(path)
+    return ns / 1e9, series, meta
