@@ -461,8 +461,8 @@ def readme_section(title):
 
 def test_readme_ros2_section_runs_as_written(tmp_path):
     """Every code block of the README's ROS 2 section, in order, in a copy of the
-    repository's specs: the shell commands (with `ejnea` being this source tree's) and
-    the Python that reads the bag back with rosbags."""
+    repository's specs: the shell commands (`ejnea` run as `python -m ejnea_cli`, as the
+    other tests run it) and the Python that reads the bag back with rosbags."""
     section = readme_section("ROS 2")
     blocks = re.findall(r"```(\w+)\n(.*?)```", section, re.S)
     assert [lang for lang, _ in blocks].count("python") >= 1 and blocks[0][0] == "bash"
@@ -473,8 +473,7 @@ def test_readme_ros2_section_runs_as_written(tmp_path):
     shim = bindir / "ejnea"
     shim.write_text(f'#!/bin/sh\nexec "{sys.executable}" -m ejnea_cli "$@"\n')
     shim.chmod(0o755)
-    env = {**os.environ, "PATH": f"{bindir}{os.pathsep}{os.environ['PATH']}",
-           "PYTHONPATH": str(ROOT)}
+    env = {**os.environ, "PATH": f"{bindir}{os.pathsep}{os.environ['PATH']}"}
     for lang, code in blocks:
         cmd = ["bash", "-euo", "pipefail", "-c", code] if lang == "bash" else \
             [sys.executable, "-c", code]
