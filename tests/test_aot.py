@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from conftest import LWR, LWR_TRAJ, random_robot
-from ejnea_cli.core import kernels
+from ejnea_cli.core import control_kernels, kernels
 from ejnea_cli.core.engine import tip_wrench_in_last_joint
 
 COLD_COMMAND = r"""
