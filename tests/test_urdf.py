@@ -420,7 +420,7 @@ def test_mcap_metadata_and_plot_legends_use_urdf_joint_names(tmp_path):
     t, series, meta = read_result(out)
     assert tuple(meta["joint_names"]) == PANDA_JOINTS
     assert meta["robot"] == "panda-elastic" and series["tau"].shape == (len(t), 7)
-    plotting = pytest.importorskip("ejnea_cli.plot")
+    plotting = pytest.importorskip("ejnea_cli.io.plot")
     pytest.importorskip("matplotlib")
     import matplotlib.pyplot as plt
     figs = plotting.figures(t, series, meta)
