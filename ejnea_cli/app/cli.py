@@ -13,8 +13,8 @@ import sys
 import click
 
 from ..core.errors import OutputError, SpecError
-from ..core.registry import (CONNECT_TIMEOUT, FIGURE_FORMATS, MAX_STEP, POLES, RESULT_FORMATS,
-                             VERSION)
+from ..core.registry import (CONNECT_TIMEOUT, FIGURE_FORMATS, MAX_STEP, POLES, PROFILES,
+                             RESULT_FORMATS, VERSION)
 from .report import fail as _fail
 
 
@@ -72,18 +72,23 @@ def main():
 @main.command()
 @click.argument("robot")
 @click.argument("trajectory")
-@click.option("-o", "--output", required=True, metavar="OUT.csv|OUT.mcap",
-              help="Result file; the format comes from the extension unless --format is given.")
+@click.option("-o", "--output", required=True, metavar="OUT.csv|OUT.mcap|DIR/",
+              help="Result file; the format comes from the extension unless --format is given. "
+                   "DIR/ (ending in '/') with --profile ros2: a rosbag2 bag directory.")
 @click.option("--format", "fmt", type=click.Choice(RESULT_FORMATS, case_sensitive=False),
               help="Output format (default: from the extension).")
+@click.option("--profile", type=click.Choice(PROFILES, case_sensitive=False),
+              help="MCAP profile: 'default' (a JSON channel of every quantity and "
+                   "/ejnea/joint_states) or 'ros2' (only standard ROS 2 messages in CDR, for "
+                   "ros2 bag play and rosbags); default 'default'.")
 @click.option("--plot", "plot_to", metavar="DIR|FILE.pdf",
               help="Also draw the seed's Figs. 1-5 of the result: PNG files in DIR, or the "
                    "pages of one FILE.pdf.")
 @reports_errors
-def feedforward(robot, trajectory, output, fmt, plot_to):
+def feedforward(robot, trajectory, output, fmt, profile, plot_to):
     """Nominal motor torque tau_d, motor positions, deflections and the rigid-vs-elastic
     torque difference of ROBOT along TRAJECTORY (both YAML specs)."""
-    _commands().feedforward(robot, trajectory, output, fmt, plot_to)
+    _commands().feedforward(robot, trajectory, output, fmt, profile, plot_to)
 
 
 @main.command()
@@ -101,7 +106,8 @@ def feedforward(robot, trajectory, output, fmt, plot_to):
                    "'joint i', revolute).")
 @reports_errors
 def plot(result, output, fmt, which, robot):
-    """Draw the figures of a RESULT.csv|RESULT.mcap.
+    """Draw the figures of a RESULT.csv|RESULT.mcap (or a bag directory of `feedforward
+    --profile ros2`).
 
     A result of `ejnea feedforward` gets the seed paper's five figures: 1 positions q_d,
     2 velocities q_d', 3 deflections phi_d = theta_m,d - q_d, 4 motor torques tau_d,
@@ -127,7 +133,9 @@ def validate(files):
 @click.argument("trajectories", nargs=-1)
 @click.option("-o", "--output-dir", metavar="DIR", help="Output directory (shorthand form).")
 @click.option("--format", "fmt", type=click.Choice(RESULT_FORMATS, case_sensitive=False),
-              help="Output format (shorthand form; default csv).")
+              help="Output format (shorthand form; default csv, or mcap with --profile ros2).")
+@click.option("--profile", type=click.Choice(PROFILES, case_sensitive=False),
+              help="MCAP profile of every output (shorthand form; see `feedforward`).")
 @click.option("-j", "--jobs", "workers", type=click.IntRange(min=1), metavar="N",
               help="Parallel workers (default: the machine's cores).")
 @click.option("--scheduler", metavar="ADDRESS",
@@ -141,15 +149,15 @@ def validate(files):
               help="Skip jobs whose output file exists (resumes an interrupted batch).")
 @click.option("--plot", "plot", is_flag=True, help="Also draw each job's figures into DIR/<job>/.")
 @reports_errors
-def batch(manifest, robot, trajectories, output_dir, fmt, workers, scheduler, connect_timeout,
-          skip_existing, plot):
+def batch(manifest, robot, trajectories, output_dir, fmt, profile, workers, scheduler,
+          connect_timeout, skip_existing, plot):
     """Run many feedforward jobs: MANIFEST.yaml, or --robot R.yaml TRAJ.yaml... -o DIR.
 
     Writes DIR/<robot stem>__<trajectory stem>.<format> per job (the bytes `ejnea
     feedforward` writes) and DIR/summary.csv; a failed job is a row of the summary, and
     the exit status is 1 if any job failed (130 on Ctrl-C)."""
-    _commands().batch(manifest, robot, trajectories, output_dir, fmt, workers, scheduler,
-                      connect_timeout, skip_existing, plot)
+    _commands().batch(manifest, robot, trajectories, output_dir, fmt, profile, workers,
+                      scheduler, connect_timeout, skip_existing, plot)
 
 
 _TRACK_COMMON = [

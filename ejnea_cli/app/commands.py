@@ -14,17 +14,19 @@ from ..core.errors import OutputError, SpecError
 from ..core.model import Robot
 from ..core.nominal import check_pair
 from ..core.registry import POLES, TRACK
-from ..io.results import output_format
+from ..io.results import output_format, output_target
 from ..io.specs import load_any, load_gains, load_robot, load_trajectory
-from .batch import Interrupted, load_manifest, plan, run_batch, summary_table, write_summary
+from .batch import (Interrupted, job_format, load_manifest, plan, run_batch, summary_table,
+                    write_summary)
 from .pipeline import feedforward_to_file, write_result
 from .report import fail as _fail
 
 
-def feedforward(robot, trajectory, output, fmt, plot_to):
-    fmt = output_format(output, fmt)
+def feedforward(robot, trajectory, output, fmt, profile, plot_to):
+    target = output_target(output, fmt, profile)
     rob, traj = load_robot(robot), load_trajectory(trajectory)
-    summary = feedforward_to_file(rob, traj, output, fmt, (robot, trajectory), plot_to)
+    summary = feedforward_to_file(rob, traj, output, target.fmt, (robot, trajectory), plot_to,
+                                  profile=target.profile)
     click.echo(f"wrote {output}: {summary.line()}")
     if plot_to:
         click.echo(_wrote_figures(summary.figures, plot_to))
@@ -76,19 +78,22 @@ def describe(spec, path) -> str:
             f"every {spec.sample_time:g} s, unit {spec.unit}")
 
 
-def batch(manifest, robot, trajectories, output_dir, fmt, workers, scheduler, connect_timeout, skip_existing, plot):
+def batch(manifest, robot, trajectories, output_dir, fmt, profile, workers, scheduler,
+          connect_timeout, skip_existing, plot):
     if robot:
         trajs = ((manifest,) if manifest else ()) + trajectories
         if not trajs or not output_dir:
             raise click.UsageError("the shorthand form needs --robot R.yaml TRAJ.yaml... -o DIR")
         if os.path.exists(output_dir) and not os.path.isdir(output_dir):
             raise OutputError(f"{output_dir}: exists and is not a directory")
-        job_set = plan([(robot, t) for t in trajs], output_dir, (fmt or "csv").lower(), plot,
-                       "command line")
+        fmt, profile = job_format(fmt, profile, "--profile", "command line")
+        job_set = plan([(robot, t) for t in trajs], output_dir, fmt, plot, "command line",
+                       profile)
     else:
-        if not manifest or trajectories or output_dir or fmt:
-            raise click.UsageError("give MANIFEST.yaml (which sets output_dir and format), or "
-                                   "--robot R.yaml TRAJ.yaml... -o DIR [--format F]")
+        if not manifest or trajectories or output_dir or fmt or profile:
+            raise click.UsageError("give MANIFEST.yaml (which sets output_dir, format and "
+                                   "profile), or --robot R.yaml TRAJ.yaml... -o DIR "
+                                   "[--format F] [--profile P]")
         job_set = load_manifest(manifest, plot)
     out = job_set.output_dir
     if out.exists() and not out.is_dir():
@@ -158,7 +163,8 @@ def _write_tracking(output, fmt, res, rob, traj, inputs, extra):
     write_result(output, fmt, [res], rob, traj, inputs, TRACK, extra)
 
 
-def track(robot, trajectory, output, fmt, plant, max_step, poles, gains_file, initial_error, control_period):
+def track(robot, trajectory, output, fmt, plant, max_step, poles, gains_file, initial_error,
+          control_period):
     fmt = output_format(output, fmt)
     if poles is not None and gains_file:
         raise click.UsageError("give --poles or --gains, not both")
