@@ -34,9 +34,10 @@ sys.path.insert(0, str(ROOT))
 
 import ejnea_cli  # noqa: E402
 from ejnea_cli.app.batch import load_manifest, run_batch  # noqa: E402
-from ejnea_cli.core.engine import set_cores  # noqa: E402
-from ejnea_cli.core.nominal import Summary, feedforward_chunks  # noqa: E402
-from ejnea_cli.io.results import write_csv, write_result  # noqa: E402
+from ejnea_cli.app.pipeline import Summary, write_result  # noqa: E402
+from ejnea_cli.core.cores import set_cores  # noqa: E402
+from ejnea_cli.core.nominal import feedforward_chunks  # noqa: E402
+from ejnea_cli.io.results import write_csv  # noqa: E402
 
 
 def make_jobs(base: Path, n: int) -> Path:

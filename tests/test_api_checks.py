@@ -53,8 +53,14 @@ def test_a_value_that_is_not_finite_is_named(lwr, which, value):
             ej.ejnea(lwr, *qs)
     qs = motion(3)
     qs[which][1, 2] = value
-    with pytest.raises(ValueError, match="not finite"):
+    name = ["q", "dq", "ddq", "d3q", "d4q"][which]
+    with pytest.raises(ValueError, match=rf"^{name}: holds a value that is not finite"):
         ej.elastic_torques(lwr, *qs)
+    if which < 3:
+        with pytest.raises(ValueError, match=rf"^{name}: holds a value that is not finite"):
+            ej.ejnea2(lwr, *qs[:3])
+        with pytest.raises(ValueError, match=rf"^{name}: holds a value that is not finite"):
+            ej.rigid_torque(lwr, *qs[:3])
 
 
 def test_any_layout_and_integer_dtype_give_the_same_numbers(lwr):

@@ -23,7 +23,7 @@ from ..io.ros2 import bag_metadata
 
 
 class Stopped(Exception):
-    """Raised into a run by `stop_between_chunks` when its `stop()` says so."""
+    """Raised into a run (`feedforward_to_file`) between chunks when its `stop()` says so."""
 
 
 def feedforward_to_file(robot, traj, output, fmt, attachments=(), plot_dir=None, stop=None,

@@ -96,10 +96,14 @@ def tau_e_derivatives(robot: Robot, qs, tip_wrench=None, threads=None) -> np.nda
     each (T, N) (or (N,): then T = 1).  P = len(qs) - 3 is 0 (RNEA), 1 (EJNEA_3^*) or 2
     (EJNEA).  `threads`: spread the samples over the cores (True), keep them on this
     thread (False), or decide by their number (None)."""
+    qs = tuple(qs)
     if not 3 <= len(qs) <= 5:
         raise ValueError(f"qs: expected q, q', q'' and up to two more derivatives, got {len(qs)}")
-    arrays, _ = series(robot, **dict(zip(MOTION, qs)))
-    Q = finite("qs", np.stack(arrays, axis=-1))
+    arrays, _ = _series(robot, MOTION, tuple(qs))
+    Q = np.stack(arrays, axis=-1)
+    if not np.isfinite(Q).all():
+        for name, a in zip(MOTION, arrays):
+            finite(name, a)                     # names the argument
     return _tau_e(robot, Q, tip_wrench_in_last_joint(robot, tip_wrench), threads)
 
 

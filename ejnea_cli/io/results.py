@@ -167,7 +167,7 @@ def units(robot, kind=FEEDFORWARD):
     return {q.name: [q.unit_of(p) for p in robot.prismatic] for q in kind.quantities}
 
 
-# ---- numbers as text: repr's digits, formatted in compiled code (`textfmt`) -----------
+# ---- numbers as text: repr's digits, formatted in compiled code (`kernels`) -----------
 
 _ROWS = 2000    # rows formatted at a time by a writer (bounds the text held in memory)
 MAX_VALUE_CHARS = 24      # "-1.2345678901234567e-308"
