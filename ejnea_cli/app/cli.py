@@ -34,6 +34,8 @@ def reports_errors(fn):
             _fail(e)
         except KeyboardInterrupt:
             _fail("interrupted; no output written", 130)
+        except BrokenPipeError:       # the reader went away (`ejnea validate ... | head -1`):
+            _quiet_exit()             # stop quietly, as Unix tools do
         except OSError as e:
             _fail(f"{e.filename or ''}: {e.strerror or e}".lstrip(": "))
         except (click.ClickException, click.exceptions.Exit, click.Abort):
@@ -43,6 +45,17 @@ def reports_errors(fn):
                 raise
             _fail(f"internal error: {type(e).__name__}: {e}")
     return wrapper
+
+
+def _quiet_exit():
+    """Exit with the status of a process that SIGPIPE ended (128 + 13), saying nothing:
+    stdout goes to /dev/null first, so that flushing it at exit does not fail again."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
+    sys.exit(141)
 
 
 class OneLineErrors(click.Group):

@@ -10,6 +10,7 @@ import click
 import numpy as np
 
 from ..core.control import Gains, run
+from ..core.cores import CORES
 from ..core.errors import OutputError, SpecError
 from ..core.model import Robot
 from ..core.nominal import check_pair
@@ -58,6 +59,8 @@ def validate(files):
         except SpecError as e:
             click.echo(f"error: {e}", err=True)
             failed += 1
+        except BrokenPipeError:     # the reader of stdout went away: stop (see `cli`)
+            raise
         except Exception as e:  # a bug: one line for this file, then the others
             click.echo(f"error: {path}: internal error: {type(e).__name__}: {e}", err=True)
             failed += 1
@@ -117,6 +120,10 @@ def batch(manifest, robot, trajectories, output_dir, fmt, profile, workers, sche
 
     stopped = None
     try:
+        if workers and not scheduler and workers > CORES:
+            click.echo(f"warning: -j {workers} is more than the {CORES} cores here: the "
+                       f"workers share them (at most {len(job_set.jobs)}, one per job, start)",
+                       err=True)
         results = run_batch(job_set, workers, scheduler, skip_existing, progress,
                             connect_timeout)
     except Interrupted as e:

@@ -27,20 +27,24 @@ from . import urdf as urdf_mod
 
 class _UniqueKeyLoader(yaml.SafeLoader):
     """The safe loader, refusing a key given twice in one mapping (YAML says keys are
-    unique; PyYAML would silently keep the last)."""
+    unique; PyYAML would silently keep the last).  Keys merged in by `<<` are not
+    duplicates: a key written in the mapping itself overrides a merged one (the YAML
+    merge-key rule, `drive: {<<: *d, stiffness: 250}`)."""
 
     def construct_mapping(self, node, deep=False):
         if isinstance(node, yaml.MappingNode):
-            self.flatten_mapping(node)      # '<<' merge keys, as the safe loader does
-        seen = set()
-        for key_node, _ in node.value:
-            key = self.construct_object(key_node, deep=deep)
-            if not isinstance(key, (str, int, float, bool)):
-                continue
-            if key in seen:
-                raise yaml.constructor.ConstructorError(
-                    None, None, f"duplicate key {key!r}", key_node.start_mark)
-            seen.add(key)
+            seen = set()
+            for key_node, _ in node.value:
+                if key_node.tag == "tag:yaml.org,2002:merge":
+                    continue
+                key = self.construct_object(key_node, deep=deep)
+                if not isinstance(key, (str, int, float, bool)):
+                    continue
+                if key in seen:
+                    raise yaml.constructor.ConstructorError(
+                        None, None, f"duplicate key {key!r}", key_node.start_mark)
+                seen.add(key)
+            self.flatten_mapping(node)      # '<<' merge keys, merged before own keys
         return super().construct_mapping(node, deep=deep)
 
 

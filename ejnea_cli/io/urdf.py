@@ -184,10 +184,12 @@ class Urdf:
         el = j.el.find("axis")
         a = np.array([1.0, 0.0, 0.0]) if el is None else self._floats(el, "xyz", 3, field,
                                                                       (1.0, 0.0, 0.0))
-        norm = np.linalg.norm(a)
-        if not norm > 1e-12:
+        scale = float(np.abs(a).max())      # normalised after scaling: 1e300 1e300 1e300
+        unit = a / scale if scale > 0 else a     # is 1 1 1, with no overflow on the way
+        norm_unit = float(np.linalg.norm(unit))
+        if not scale * norm_unit > 1e-12:
             raise SpecError(self.path, field, f"must not be zero, got {el.get('xyz')!r}")
-        return a if norm == 1.0 else a / norm
+        return a if scale * norm_unit == 1.0 else unit / norm_unit
 
     def inertial(self, link: str):
         """(mass, CoM, central inertia) of a link in its own frame (0 when no <inertial>)."""
