@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 import ejnea_cli
-from conftest import LWR, LWR_TRAJ, PLANAR
+from conftest import LWR, LWR_TRAJ, PLANAR, PLANAR_TRAJ
 
 EJNEA = [sys.executable, "-m", "ejnea_cli"]
 
@@ -99,3 +99,94 @@ def test_a_huge_urdf_axis_is_its_direction(tmp_path, axis):
         assert p.returncode == 0 and p.stderr == "", p.stderr
         outs.append((d / "o.csv").read_bytes())
     assert outs[0] == outs[1]
+
+
+def _feedforward(tmp_path, out, *extra):
+    return subprocess.run(EJNEA + ["feedforward", str(PLANAR), str(PLANAR_TRAJ), "-o", str(out)]
+                          + list(extra), capture_output=True, text=True, cwd=tmp_path,
+                          timeout=300)
+
+
+def test_a_device_or_fifo_is_written_into_never_replaced(tmp_path):
+    """-o onto a character device (here /dev/null through a link, and a node of our own
+    where we may make one) or a FIFO writes into it; the node itself stays."""
+    import os
+    import stat
+    import threading
+    link = tmp_path / "mynull"
+    link.symlink_to("/dev/null")
+    p = _feedforward(tmp_path, link, "--format", "csv")
+    assert p.returncode == 0, p.stderr
+    assert link.is_symlink() and os.readlink(link) == "/dev/null"
+    assert stat.S_ISCHR(os.stat("/dev/null").st_mode)
+    fifo = tmp_path / "pipe.csv"
+    os.mkfifo(fifo)
+    got = []
+    reader = threading.Thread(target=lambda: got.append(open(fifo, "rb").read()))
+    reader.start()
+    p = _feedforward(tmp_path, fifo)
+    reader.join(60)
+    assert p.returncode == 0, p.stderr
+    assert stat.S_ISFIFO(os.stat(fifo).st_mode)
+    assert got and got[0].startswith(b"t,q_1,q_2,")
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["mynull", "pipe.csv"]
+
+
+def test_a_link_to_a_file_replaces_the_target_and_keeps_the_link(tmp_path):
+    import os
+    real = tmp_path / "real.csv"
+    real.write_text("old")
+    link = tmp_path / "link.csv"
+    link.symlink_to(real.name)
+    p = _feedforward(tmp_path, link)
+    assert p.returncode == 0, p.stderr
+    assert link.is_symlink() and os.readlink(link) == "real.csv"
+    assert real.read_text().startswith("t,q_1")
+
+
+@pytest.mark.parametrize("mode", [0o600, 0o444, 0o640])
+def test_a_rerun_keeps_the_existing_files_mode(tmp_path, mode):
+    import os
+    import stat
+    out = tmp_path / "r.csv"
+    out.write_text("old")
+    os.chmod(out, mode)
+    p = _feedforward(tmp_path, out)
+    assert p.returncode == 0, p.stderr
+    assert stat.S_IMODE(os.stat(out).st_mode) == mode
+    assert out.read_text().startswith("t,q_1")
+
+
+def test_a_long_output_name_that_the_file_system_takes_is_written(tmp_path):
+    out = tmp_path / ("r" * 246 + ".csv")          # 250 characters: NAME_MAX is 255
+    p = _feedforward(tmp_path, out)
+    assert p.returncode == 0, p.stderr
+    assert out.is_file() and [x.name for x in tmp_path.iterdir()] == [out.name]
+
+
+def test_an_output_that_is_an_input_or_another_output_is_refused(tmp_path):
+    """By inode, not by name: the robot spec through another name (a hard link), the
+    trajectory itself, and the figures' file as the result file; nothing is changed."""
+    import os
+    import shutil
+    robot, traj = tmp_path / "r.yaml", tmp_path / "t.yaml"
+    shutil.copy(PLANAR, robot)
+    shutil.copy(PLANAR_TRAJ, traj)
+    alias = tmp_path / "alias.csv"
+    os.link(robot, alias)
+    before = {p: p.read_bytes() for p in (robot, traj)}
+    for out, extra, says in [(alias, [], "is an input of this run"),
+                             (traj, ["--format", "csv"], "is an input of this run"),
+                             (tmp_path / "x.pdf", ["--format", "csv", "--plot",
+                                                   str(tmp_path / "x.pdf")],
+                              "is also where this run writes")]:
+        p = subprocess.run(EJNEA + ["feedforward", str(robot), str(traj), "-o", str(out)]
+                           + extra, capture_output=True, text=True, cwd=tmp_path, timeout=300)
+        assert p.returncode == 1 and p.stderr.startswith("error: ") and says in p.stderr, p.stderr
+        assert p.stderr.count("\n") == 1
+    assert {p: p.read_bytes() for p in (robot, traj)} == before
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["alias.csv", "r.yaml", "t.yaml"]
+    p = subprocess.run(EJNEA + ["track", str(robot), str(traj), "-o", str(robot), "--format",
+                                "csv"], capture_output=True, text=True, cwd=tmp_path, timeout=300)
+    assert p.returncode == 1 and "is an input of this run" in p.stderr
+    assert robot.read_bytes() == before[robot]

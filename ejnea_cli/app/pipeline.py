@@ -18,7 +18,7 @@ from ..core.model import Robot
 from ..core.nominal import check_pair, feedforward_chunks
 from ..core.registry import CHUNK, FEEDFORWARD
 from ..io.results import (atomic_dir, atomic_file, bag_file_name, is_bag_dir, write_csv,
-                          write_mcap, write_mcap_ros2)
+                          refuse_inputs, write_mcap, write_mcap_ros2)
 from ..io.ros2 import bag_metadata
 
 
@@ -34,6 +34,9 @@ def feedforward_to_file(robot, traj, output, fmt, attachments=(), plot_dir=None,
     asked, draw the figures into `plot_dir`; returns the run's Summary.  `stop`: a
     function asked between chunks, True ends the run (Stopped, nothing written)."""
     check_pair(robot, traj)
+    refuse_inputs(output, _inputs(robot, attachments), [plot_dir])
+    if plot_dir is not None:
+        refuse_inputs(plot_dir, _inputs(robot, attachments))
     summary = Summary(robot)
     chunks = feedforward_chunks(robot, traj)
     if traj.num_samples > CHUNK:            # several chunks: compute the next meanwhile
@@ -55,6 +58,11 @@ def feedforward_to_file(robot, traj, output, fmt, attachments=(), plot_dir=None,
     return summary
 
 
+def _inputs(robot, attachments):
+    """The files a run reads: its specs (attachments) and the robot's URDF."""
+    return list(attachments) + [robot.source.get("urdf")]
+
+
 def _stoppable(chunks, stop):
     for part in chunks:
         if stop():
@@ -70,6 +78,7 @@ def write_result(path, fmt, chunks, robot, traj, attachments=(), kind=FEEDFORWAR
     MCAP takes `profile` "default" or "ros2"; with "ros2", a `path` str ending in '/' is
     a rosbag2 bag directory: DIR/metadata.yaml and DIR/<DIR name>_0.mcap, built under a
     temporary name and renamed into place (DIR absent or empty)."""
+    refuse_inputs(path, _inputs(robot, attachments))
     if profile == "ros2":
         if kind is not FEEDFORWARD or fmt != "mcap":
             raise ValueError("the ros2 profile is for a feedforward result in MCAP")
@@ -150,7 +159,11 @@ class _WriteBehind:
     the thread is raised by the next `write` or by `finish`."""
 
     def __init__(self, f):
-        self._f, self._pos, self._small = f, f.tell(), bytearray()
+        try:
+            pos = f.tell()
+        except OSError:           # a pipe or a device: written from its start
+            pos = 0
+        self._f, self._pos, self._small = f, pos, bytearray()
         self._queue, self._error, self._thread = queue.Queue(maxsize=_BEHIND_ITEMS), None, None
 
     def _run(self):

@@ -12,6 +12,7 @@ import errno
 import json
 import os
 import shutil
+import stat
 import tempfile
 from contextlib import contextmanager
 from functools import partial
@@ -48,27 +49,75 @@ def output_format(path, fmt=None) -> str:
     return ext
 
 
+def refuse_inputs(output, inputs, others=()):
+    """Refuse an output that is one of the run's input files (the same file, by device
+    and inode, whatever its name), or that names the same path as another output of the
+    run (`others`, e.g. the figures' file)."""
+    def key(p):
+        try:
+            st = os.stat(p)
+            return ("file", st.st_dev, st.st_ino)
+        except (OSError, ValueError):
+            return ("path", os.path.realpath(p))
+    out = key(output)
+    for p in inputs:
+        if isinstance(p, (str, os.PathLike)) and key(p) == out:
+            raise OutputError(f"{output}: is an input of this run ({p}); choose another output")
+    for p in others:
+        if p is not None and key(p) == out:
+            raise OutputError(f"{output}: is also where this run writes {p}; choose two names")
+
+
+TEMPORARY_NAME_CHARS = 64     # of the destination's name in a temporary name (NAME_MAX: 255)
+
+
 @contextmanager
 def atomic_file(path):
-    """A binary file object that becomes `path` only if the block completes."""
+    """A binary file object that becomes `path` only if the block completes.
+
+    A regular file is written under a temporary name beside it and renamed into place;
+    an existing one keeps its permission bits (a read-only one is replaced like `mv`
+    does, where the directory allows it).  A symbolic link is followed: its target is
+    replaced, the link stays.  A character device or a FIFO (/dev/null, a pipe) is
+    written into directly, as there is nothing to make atomic; any other kind of file
+    (a directory, a block device, a socket) is refused."""
     path = Path(path)
-    if path.is_dir():
-        raise OutputError(f"{path}: is a directory")
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent or ".")
+        st = os.stat(path)                   # follows a symbolic link
+    except FileNotFoundError:
+        st = None
+    except OSError as e:
+        raise OutputError(f"{path}: cannot write: {e.strerror or e}") from None
+    if st is not None and (stat.S_ISCHR(st.st_mode) or stat.S_ISFIFO(st.st_mode)):
+        try:
+            with open(path, "wb") as f:
+                yield f
+        except OSError as e:
+            if e.filename in (None, str(path)):
+                raise OutputError(f"{path}: cannot write: {e.strerror or e}") from None
+            raise
+        return
+    if st is not None and not stat.S_ISREG(st.st_mode):
+        what = "a directory" if stat.S_ISDIR(st.st_mode) else "not a regular file"
+        raise OutputError(f"{path}: is {what}")
+    target = Path(os.path.realpath(path)) if path.is_symlink() else path
+    mode = stat.S_IMODE(st.st_mode) if st is not None else 0o666 & ~_UMASK
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name[:TEMPORARY_NAME_CHARS]}.",
+                                   suffix=".part", dir=target.parent or ".")
     except OSError as e:
         raise OutputError(f"{path}: cannot write: {e.strerror or e}") from None
     try:
         with os.fdopen(fd, "wb") as f:
             yield f
-        os.chmod(tmp, 0o666 & ~_UMASK)
-        os.replace(tmp, path)
+        os.chmod(tmp, mode)
+        os.replace(tmp, target)
     except BaseException as e:
         try:
             os.unlink(tmp)
         except OSError:
             pass
-        if isinstance(e, OSError) and e.filename in (None, tmp, str(path)):
+        if isinstance(e, OSError) and e.filename in (None, tmp, str(path), str(target)):
             raise OutputError(f"{path}: cannot write: {e.strerror or e}") from None
         raise
 
