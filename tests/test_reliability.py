@@ -190,3 +190,33 @@ def test_an_output_that_is_an_input_or_another_output_is_refused(tmp_path):
                                 "csv"], capture_output=True, text=True, cwd=tmp_path, timeout=300)
     assert p.returncode == 1 and "is an input of this run" in p.stderr
     assert robot.read_bytes() == before[robot]
+
+
+def test_a_failing_plot_writes_no_result_and_keeps_an_old_one(tmp_path):
+    """The result and its figures succeed or fail together: figures that cannot be
+    written (under /proc, where no directory can be made) leave no result, and an
+    existing result is kept byte for byte."""
+    out = tmp_path / "res.csv"
+    for plot in ("/proc/ejnea-figs", "/proc/ejnea-figs.pdf"):
+        p = _feedforward(tmp_path, out, "--plot", plot)
+        assert p.returncode == 1 and p.stderr.startswith(f"error: {plot}"), p.stderr
+        assert not out.exists()
+    out.write_bytes(b"precious")
+    p = _feedforward(tmp_path, out, "--plot", "/proc/ejnea-figs")
+    assert p.returncode == 1 and out.read_bytes() == b"precious"
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["res.csv"]
+
+
+def test_a_partly_failing_plot_leaves_no_mix_of_old_and_new_figures(tmp_path):
+    out = tmp_path / "res.csv"
+    assert _feedforward(tmp_path, out).returncode == 0
+    figs = tmp_path / "figs"
+    figs.mkdir()
+    (figs / "fig1_positions.png").write_bytes(b"old figure")
+    (figs / "fig4_motor_torques.png").mkdir()          # this one cannot be written
+    p = subprocess.run(EJNEA + ["plot", str(out), "-o", str(figs)], capture_output=True,
+                       text=True, cwd=tmp_path, timeout=300)
+    assert p.returncode == 1 and "fig4_motor_torques.png: is a directory" in p.stderr, p.stderr
+    assert (figs / "fig1_positions.png").read_bytes() == b"old figure"
+    assert sorted(x.name for x in figs.iterdir()) == ["fig1_positions.png",
+                                                       "fig4_motor_torques.png"]

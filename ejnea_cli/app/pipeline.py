@@ -31,8 +31,11 @@ def feedforward_to_file(robot, traj, output, fmt, attachments=(), plot_dir=None,
     """What `ejnea feedforward ROBOT TRAJ -o OUTPUT [--profile PROFILE] [--plot PLOT_DIR]`
     does: compute the feedforward of `robot` along `traj`, write it atomically to `output`
     (the same bytes; see `write_result` for the profile and bag directories) and, if
-    asked, draw the figures into `plot_dir`; returns the run's Summary.  `stop`: a
-    function asked between chunks, True ends the run (Stopped, nothing written)."""
+    asked, draw the figures into `plot_dir`; returns the run's Summary.  The result and
+    its figures succeed or fail together: the figures are drawn and written before the
+    result is renamed into place, so a failure or Ctrl-C while drawing leaves neither.
+    `stop`: a function asked between chunks, True ends the run (Stopped, nothing
+    written)."""
     check_pair(robot, traj)
     refuse_inputs(output, _inputs(robot, attachments), [plot_dir])
     if plot_dir is not None:
@@ -50,11 +53,13 @@ def feedforward_to_file(robot, traj, output, fmt, attachments=(), plot_dir=None,
             watched = collected.watch(watched)
         if stop is not None:
             watched = _stoppable(watched, stop)
-        write_result(output, fmt, watched, robot, traj, attachments, profile=profile)
-    if plot_dir is not None:
-        t, series = collected.result()
-        summary.figures = plotting.save(plotting.figures(t, series, plotting.meta_for(robot, traj)),
-                                        plot_dir)
+
+        def draw():
+            t, series = collected.result()
+            summary.figures = plotting.save(
+                plotting.figures(t, series, plotting.meta_for(robot, traj)), plot_dir)
+        write_result(output, fmt, watched, robot, traj, attachments, profile=profile,
+                     before_commit=draw if plot_dir is not None else None)
     return summary
 
 
@@ -73,11 +78,14 @@ def _stoppable(chunks, stop):
 
 
 def write_result(path, fmt, chunks, robot, traj, attachments=(), kind=FEEDFORWARD, extra=None,
-                 profile="default"):
+                 profile="default", before_commit=None):
     """Write a result (feedforward or tracking) atomically as CSV or MCAP.  A feedforward
     MCAP takes `profile` "default" or "ros2"; with "ros2", a `path` str ending in '/' is
     a rosbag2 bag directory: DIR/metadata.yaml and DIR/<DIR name>_0.mcap, built under a
-    temporary name and renamed into place (DIR absent or empty)."""
+    temporary name and renamed into place (DIR absent or empty).  `before_commit`: called
+    once everything is written, before the result takes its place; if it fails, the
+    result is not written."""
+    commit = before_commit or (lambda: None)
     refuse_inputs(path, _inputs(robot, attachments))
     if profile == "ros2":
         if kind is not FEEDFORWARD or fmt != "mcap":
@@ -88,16 +96,19 @@ def write_result(path, fmt, chunks, robot, traj, attachments=(), kind=FEEDFORWAR
                 with open(bag / name, "wb") as file, written_behind(file) as f:
                     info = write_mcap_ros2(f, chunks, robot, traj, attachments)
                 (bag / "metadata.yaml").write_text(bag_metadata(name, info), encoding="utf-8")
+                commit()
             return
     elif profile != "default":
         raise ValueError(f"unknown profile {profile!r}")
-    with atomic_file(path) as file, written_behind(file) as f:
-        if fmt == "csv":
-            write_csv(f, chunks, robot.N, kind.names)
-        elif profile == "ros2":
-            write_mcap_ros2(f, chunks, robot, traj, attachments)
-        else:
-            write_mcap(f, chunks, robot, traj, attachments, kind, extra)
+    with atomic_file(path) as file:
+        with written_behind(file) as f:
+            if fmt == "csv":
+                write_csv(f, chunks, robot.N, kind.names)
+            elif profile == "ros2":
+                write_mcap_ros2(f, chunks, robot, traj, attachments)
+            else:
+                write_mcap(f, chunks, robot, traj, attachments, kind, extra)
+        commit()
 
 
 # ---- the next chunk computed ahead -----------------------------------------------

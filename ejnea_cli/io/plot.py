@@ -49,6 +49,7 @@ from __future__ import annotations
 import io
 import math
 import warnings
+from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -527,7 +528,7 @@ def save(figs, out, fmt=None) -> list:
         except OSError as e:
             raise OutputError(f"{path}: cannot create the directory: {e.strerror or e}") from None
         dests = [path / f"{fig.get_label()}.{fmt}" for fig in figs]
-    for dest, data in zip(dests, rendered):
-        with atomic_file(dest) as f:
-            f.write(data)
+    with ExitStack() as files:   # all written under temporary names, then all renamed:
+        for dest, data in zip(dests, rendered):   # a failure leaves no mix of old and new
+            files.enter_context(atomic_file(dest)).write(data)
     return dests
