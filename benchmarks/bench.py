@@ -30,20 +30,12 @@ from ejnea_cli.control import FeedbackLinearization, Gains  # noqa: E402
 # The API's figures, in a fresh process that imports only ejnea_cli: batched tau_d of
 # T = 4001 random LWR samples, one sample, one control step; seconds, as JSON.
 FRESH_API = r"""
-import json, statistics, sys, time
+import json, sys
+sys.path.insert(0, sys.argv[3])
 import numpy as np
 import ejnea_cli as ej
 from ejnea_cli.control import FeedbackLinearization, Gains
-
-def median_time(fn, repeats, inner=1):
-    fn()
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        for _ in range(inner):
-            fn()
-        ts.append((time.perf_counter() - t0) / inner)
-    return statistics.median(ts)
+from bench import median_time      # this file: it imports no more than the above
 
 robot = ej.load_robot(sys.argv[1])
 T = int(sys.argv[2])
@@ -92,7 +84,8 @@ def pinocchio_model(robot):
 def fresh_api(T=4001) -> dict:
     """The API's figures in a fresh process that imports only ejnea_cli (FRESH_API)."""
     import json
-    p = subprocess.run([sys.executable, "-c", FRESH_API, str(LWR), str(T)], check=True,
+    p = subprocess.run([sys.executable, "-c", FRESH_API, str(LWR), str(T),
+                        str(Path(__file__).parent)], check=True,
                        capture_output=True, text=True, cwd=tempfile.gettempdir())
     return json.loads(p.stdout)
 

@@ -37,8 +37,8 @@ def feedforward_to_file(robot, traj, output, fmt, attachments=(), plot_dir=None,
     `stop`: a function asked between chunks, True ends the run (Stopped, nothing
     written)."""
     check_pair(robot, traj)
-    refuse_inputs(output, _inputs(robot, attachments), [plot_dir])
-    if plot_dir is not None:
+    if plot_dir is not None:        # (write_result refuses an output that is an input)
+        refuse_inputs(output, (), [plot_dir])
         refuse_inputs(plot_dir, _inputs(robot, attachments))
     summary = Summary(robot)
     chunks = feedforward_chunks(robot, traj)

@@ -35,7 +35,7 @@ from .registry import MAX_STEP, TRACK
 
 def crba(robot: Robot, q) -> np.ndarray:
     """Joint-space link inertia M(q) (46): (N,) -> (N, N), (T, N) -> (T, N, N)."""
-    (Q,), single = series(robot, q=q)
+    (Q,), single = series(robot, ("q",), (q,))
     M = np.empty(Q.shape + (Q.shape[1],))
     crba_kernel(robot.model, finite("q", Q), M)
     return M[0] if single else M

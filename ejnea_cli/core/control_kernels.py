@@ -11,7 +11,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .kernels import _entries, _motor, _rz_t, _spring, _tree_t, tau_e_samples, unpack
+from .kernels import (_entries, _finite, _motor, _rz_t, _spring, _tree_t, tau_e_samples,
+                      unpack)
 from .model import PRISMATIC
 
 
@@ -220,9 +221,8 @@ def fl_torque_kernel(packed, wrench, gains, q, dq, tau_e, dtau_e, qd, tau):
     first of q, dq, tau_e, dtau_e, qd that is not finite (then nothing is computed)."""
     bad = _first_not_finite((q, dq, tau_e, dtau_e))
     if bad < 0:
-        for i in range(qd.shape[0]):
-            if _first_not_finite((qd[i],)) >= 0:
-                return 4
+        if not _finite(qd):
+            return 4
         _fl_torque(unpack(packed), wrench, gains, q, dq, tau_e, dtau_e, qd, tau)
     return bad
 

@@ -35,15 +35,10 @@ def _real(name, x) -> np.ndarray:
     return a
 
 
-def series(robot: Robot, **arrays):
-    """The arrays, each (N,) or (T, N) and all of one shape, as C-contiguous float64
-    (T, N); and whether they were single samples.  Finiteness is the caller's to check
-    (where it costs nothing)."""
-    return _series(robot, tuple(arrays), tuple(arrays.values()))
-
-
-def _series(robot: Robot, names, values):
-    """`series` of the arrays `values` named `names`."""
+def series(robot: Robot, names, values):
+    """The arrays `values` (named `names`), each (N,) or (T, N) and all of one shape, as
+    C-contiguous float64 (T, N); and whether they were single samples.  Finiteness is
+    the caller's to check (where it costs nothing)."""
     N, shape, out, first = robot.N, None, [], None
     for name, x in zip(names, values):
         a = x if type(x) is np.ndarray and x.dtype is _F64 else _real(name, x)
@@ -99,7 +94,7 @@ def tau_e_derivatives(robot: Robot, qs, tip_wrench=None, threads=None) -> np.nda
     qs = tuple(qs)
     if not 3 <= len(qs) <= 5:
         raise ValueError(f"qs: expected q, q', q'' and up to two more derivatives, got {len(qs)}")
-    arrays, _ = _series(robot, MOTION, tuple(qs))
+    arrays, _ = series(robot, MOTION, qs)
     Q = np.stack(arrays, axis=-1)
     if not np.isfinite(Q).all():
         for name, a in zip(MOTION, arrays):
@@ -141,7 +136,7 @@ def elastic_torques(robot: Robot, q, dq, ddq, d3q, d4q, tip_wrench=None):
 
 def spring_torque(robot: Robot, phi) -> np.ndarray:
     """tau_e = psi(phi) for deflections phi, (N,) or (T, N)."""
-    (p,), single = series(robot, phi=phi)
+    (p,), single = series(robot, ("phi",), (phi,))
     out = np.empty_like(p)
     spring_kernel(robot.model, finite("phi", p), out)
     return out[0] if single else out
@@ -151,9 +146,9 @@ def motor_side(robot: Robot, q, dq, ddq, tau_e, dtau_e, ddtau_e):
     """(theta_m, theta_m', theta_m'', tau, phi), each shaped like q: the motor side
     (7)-(10), (42)-(43) from the link motion and the elastic torques (phi from tau_e,
     without the cancellation of theta_m - q)."""
-    arrays, single = series(robot, q=q, dq=dq, ddq=ddq, tau_e=tau_e, dtau_e=dtau_e,
-                            ddtau_e=ddtau_e)
-    for name, a in zip(("q", "dq", "ddq", "tau_e", "dtau_e", "ddtau_e"), arrays):
+    names = ("q", "dq", "ddq", "tau_e", "dtau_e", "ddtau_e")
+    arrays, single = series(robot, names, (q, dq, ddq, tau_e, dtau_e, ddtau_e))
+    for name, a in zip(names, arrays):
         finite(name, a)
     return tuple(x[0] if single else x for x in _motor_side(robot, *arrays))
 
@@ -172,7 +167,7 @@ def motor_layer(robot: Robot, q, dq, ddq, tau_e, dtau_e, ddtau_e):
 
 def ejnea(robot: Robot, q, dq, ddq, d3q, d4q, tip_wrench=None) -> np.ndarray:
     """tau_d = EJNEA(q_d, q_d', q_d'', q_d''', q_d'''') (44), shaped like q."""
-    qs, single = _series(robot, MOTION, (q, dq, ddq, d3q, d4q))
+    qs, single = series(robot, MOTION, (q, dq, ddq, d3q, d4q))
     wrench = tip_wrench_in_last_joint(robot, tip_wrench)
     T = qs[0].shape[0]
     tau = np.empty(qs[0].shape)
@@ -195,6 +190,6 @@ def rigid_from_tau_e(robot: Robot, tau_e, dq, ddq) -> np.ndarray:
 
 def rigid_torque(robot: Robot, q, dq, ddq, tip_wrench=None) -> np.ndarray:
     """tau_r = RNEA(q, q', q'') = (M(q) + B) q'' + n(q, q') + F q' (seed 2)."""
-    (q, dq, ddq), single = series(robot, q=q, dq=dq, ddq=ddq)
+    (q, dq, ddq), single = series(robot, MOTION[:3], (q, dq, ddq))
     tau = rigid_from_tau_e(robot, tau_e_derivatives(robot, (q, dq, ddq), tip_wrench)[0], dq, ddq)
     return tau[0] if single else tau

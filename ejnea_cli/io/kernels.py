@@ -2,8 +2,8 @@
 digits in repr's layout), and the byte copies of MCAP message records.
 
 numba compiles them (ahead of time too, see `ejnea_cli.aot`; `compiled` hands them
-out).  Their Python API is `results.format_rows`, which writes each row of a (T, C) table as pieces[0] v0 pieces[1]
-... v(C-1) pieces[C], every value as Python's repr would.
+out).  Their Python API is `results.format_rows`, which writes each row of a (T, C)
+table as pieces[0] v0 pieces[1] ... v(C-1) pieces[C], every value as Python's repr would.
 
 Digits: Schubfach (R. Giulietti, "The Schubfach way to render doubles", 2020), following
 the structure of A. Bolz's 64-bit implementation.  For the double v = c 2^q:
