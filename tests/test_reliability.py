@@ -1,7 +1,11 @@
 """Edges a probe found (issue 14), each reproduced in a real process of the installed
 command or through the loader, as a user meets them."""
+import fcntl
+import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -220,3 +224,147 @@ def test_a_partly_failing_plot_leaves_no_mix_of_old_and_new_figures(tmp_path):
     assert (figs / "fig1_positions.png").read_bytes() == b"old figure"
     assert sorted(x.name for x in figs.iterdir()) == ["fig1_positions.png",
                                                        "fig4_motor_torques.png"]
+
+
+# ---- signals and what a killed run leaves (point 3) ----------------------------------
+
+LONG = """name: long
+unit: rad
+sample_time: 0.0001
+duration: 120
+start: [0, 0, 0, 0, 0, 0, 0]
+goal: [1, 1, 1, 1, 1, 1, 1]
+"""
+
+
+def _parts(folder):
+    return sorted(p.name for p in Path(folder).iterdir() if p.name.endswith(".part"))
+
+
+def _wait_for(predicate, timeout=60):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def _started_feedforward(tmp_path, out="big.csv"):
+    (tmp_path / "long.yaml").write_text(LONG)
+    p = subprocess.Popen(EJNEA + ["feedforward", str(LWR), "long.yaml", "-o", out],
+                         cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert _wait_for(lambda: _parts(tmp_path)), "no temporary file appeared"
+    time.sleep(0.3)
+    return p
+
+
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGHUP"])
+def test_term_and_hup_stop_like_ctrl_c(tmp_path, sig):
+    """One line, exit 128 + the signal, the temporary file removed, no result."""
+    signum = getattr(signal, sig)
+    p = _started_feedforward(tmp_path)
+    p.send_signal(signum)
+    _, err = p.communicate(timeout=30)
+    assert p.returncode == 128 + signum, err
+    assert err == f"error: stopped by {sig}; no output written\n"
+    assert _parts(tmp_path) == [] and not (tmp_path / "big.csv").exists()
+
+
+def test_a_killed_runs_temporary_file_goes_with_the_next_run(tmp_path):
+    """SIGKILL cannot be caught: its `.part` stays until the same output is written
+    again.  A temporary file whose writer still runs (here: this process), or that
+    someone holds locked, is never touched."""
+    p = _started_feedforward(tmp_path, "r.csv")
+    p.kill()
+    p.wait(timeout=30)
+    (stale,) = _parts(tmp_path)
+    assert stale.startswith(f".r.csv.{p.pid}.")
+    alive = tmp_path / f".r.csv.{os.getpid()}.abcdefgh.part"       # a run in progress
+    alive.write_text("x")
+    dead = _dead_pid()
+    locked = tmp_path / f".r.csv.{dead}.lockedxy.part"              # e.g. another host's
+    locked.write_text("x")
+    other = tmp_path / f".other.csv.{dead}.abcdefgh.part"           # not this output's
+    other.write_text("x")
+    with open(locked) as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        r = subprocess.run(EJNEA + ["feedforward", str(PLANAR), str(PLANAR_TRAJ), "-o", "r.csv"],
+                           cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert _parts(tmp_path) == sorted([alive.name, locked.name, other.name])
+
+
+def _dead_pid():
+    """The pid of a process that has ended."""
+    p = subprocess.Popen(["true"])
+    p.wait()
+    return p.pid
+
+
+def _manifest(tmp_path, jobs=4):
+    (tmp_path / "t").mkdir()
+    for k in range(jobs):
+        (tmp_path / "t" / f"l{k}.yaml").write_text(LONG)
+    (tmp_path / "m.yaml").write_text(f"output_dir: out\njobs:\n  - {{robot: '{LWR}', "
+                                     "trajectory: 't/*.yaml'}\n")
+
+
+def _children(pid):
+    kids = []
+    for stat_file in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat_file.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            kids.append(int(stat_file.parent.name))
+    return kids
+
+
+def _gone(pids):
+    return all(not Path(f"/proc/{k}").exists() or
+               Path(f"/proc/{k}/stat").read_text().rsplit(")", 1)[1].split()[0] == "Z"
+               for k in pids)
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads /proc")
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGKILL"])
+def test_batch_workers_end_with_their_batch(tmp_path, sig):
+    """SIGTERM: the batch stops like on Ctrl-C (one line, exit 143).  SIGKILL: nothing
+    can be said, but the workers still stop their jobs (no `.part` left) and exit, and so
+    does the resource tracker."""
+    _manifest(tmp_path)
+    p = subprocess.Popen(EJNEA + ["batch", "m.yaml", "-j", "2"], cwd=tmp_path,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    out = tmp_path / "out"
+    assert _wait_for(lambda: out.is_dir() and len(_parts(out)) == 2)
+    kids = _children(p.pid)
+    assert len(kids) >= 2
+    p.send_signal(getattr(signal, sig))
+    _, err = p.communicate(timeout=30)
+    assert _wait_for(lambda: _gone(kids), 15), [Path(f"/proc/{k}/cmdline").read_bytes()
+                                                 for k in kids if Path(f"/proc/{k}").exists()]
+    assert _wait_for(lambda: _parts(out) == [], 5)
+    if sig == "SIGTERM":
+        assert p.returncode == 143
+        assert err.endswith("(rerun with --skip-existing to resume)\n")
+        assert err.startswith("error: stopped by SIGTERM after 0 of 4 jobs") and err.count("\n") == 1
+    else:
+        assert p.returncode == -signal.SIGKILL and "Traceback" not in err
+
+
+def test_skip_existing_removes_what_a_killed_run_left(tmp_path):
+    _manifest(tmp_path, jobs=1)
+    (tmp_path / "t" / "l0.yaml").write_text(PLANAR_TRAJ.read_text())
+    (tmp_path / "m.yaml").write_text(f"output_dir: out\njobs:\n  - {{robot: '{PLANAR}', "
+                                     "trajectory: 't/*.yaml'}\n")
+    r = subprocess.run(EJNEA + ["batch", "m.yaml"], cwd=tmp_path, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    (result,) = (tmp_path / "out").glob("*__*.csv")
+    stale = tmp_path / "out" / f".{result.name}.{_dead_pid()}.abcdefgh.part"
+    stale.write_text("half")
+    r = subprocess.run(EJNEA + ["batch", "m.yaml", "--skip-existing"], cwd=tmp_path,
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert "skipped" in r.stdout and not stale.exists()

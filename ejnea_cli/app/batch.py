@@ -4,11 +4,13 @@ Jobs run in a pool of long-lived worker processes (or on a Dask cluster through 
 concurrent.futures executor); each worker parses a spec file once and keeps it.
 A failing job becomes a failed row of the summary, never a crash of the batch.
 
-Ctrl-C: the workers never see a KeyboardInterrupt.  A SIGINT (the terminal sends it to
-the whole process group; the parent forwards it too) only sets a flag in a worker: its
-running job stops at the next chunk boundary, removing its temporary file, and jobs it
-has not started return at once.  The parent cancels what is queued, waits for the
-workers and raises `Interrupted`.
+Ctrl-C, SIGTERM, SIGHUP (`stops`): the workers never see a KeyboardInterrupt.  A stop
+signal (the terminal sends SIGINT to the whole process group; the parent forwards it
+too) only sets a flag in a worker: its running job stops at the next chunk boundary,
+removing its temporary file, and jobs it has not started return at once.  The parent
+cancels what is queued, waits for the workers and raises `Interrupted`.  A worker whose
+parent dies without a word (SIGKILL) gets SIGTERM from the kernel (Linux), stops its job
+the same way and exits.
 """
 from __future__ import annotations
 
@@ -18,6 +20,7 @@ import io
 import multiprocessing
 import os
 import signal
+import sys
 import threading
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from contextlib import contextmanager
@@ -27,8 +30,9 @@ from pathlib import Path
 from ..core.cores import CORES, set_cores
 from ..core.errors import OutputError, SpecError
 from ..core.registry import CONNECT_TIMEOUT, PROFILES, RESULT_FORMATS
-from ..io.results import atomic_file
+from ..io.results import atomic_file, remove_stale
 from ..io.specs import Node, load_robot, load_trajectory, read_yaml
+from . import stops
 from .pipeline import Stopped, feedforward_to_file
 
 MANIFEST_FIELDS = ("output_dir", "format", "profile", "jobs")
@@ -73,12 +77,12 @@ class Batch:
 
 
 class Interrupted(KeyboardInterrupt):
-    """Ctrl-C during `run_batch`: `done` of `total` jobs had finished (their outputs are
-    complete; nothing half-written is left)."""
+    """A stop signal (`signum`) during `run_batch`: `done` of `total` jobs had finished
+    (their outputs are complete; nothing half-written is left)."""
 
-    def __init__(self, done, total):
-        super().__init__(f"interrupted after {done} of {total} jobs")
-        self.done, self.total = done, total
+    def __init__(self, done, total, signum=signal.SIGINT):
+        super().__init__(f"{stops.what(signum)} after {done} of {total} jobs")
+        self.done, self.total, self.signum = done, total, signum
 
 
 # ---- the manifest -----------------------------------------------------------------------
@@ -209,6 +213,17 @@ def _sig(x) -> float:
 
 def run_job(job: Job) -> JobResult:
     """Run one job; every error becomes a failed result (never raises)."""
+    global _BUSY
+    _BUSY = True
+    try:
+        return _run_job(job)
+    finally:
+        _BUSY = False
+        if _STOP and _orphaned():
+            os._exit(stops.status(signal.SIGTERM))
+
+
+def _run_job(job: Job) -> JobResult:
     res = JobResult(job.name, job.robot, job.trajectory, "failed")
     if _STOP:
         res.status = "interrupted"
@@ -254,54 +269,84 @@ def _engine_threads(n):
         set_cores(old)
 
 
-def _on_sigint(signum, frame):
+_BUSY = False           # a job is running in this worker
+_PARENT = None          # the pid of the batch that started this worker
+
+
+def _orphaned() -> bool:
+    return _PARENT is not None and os.getppid() != _PARENT
+
+
+def _on_stop(signum, frame):
+    """A worker's stop signal: the running job stops at its next chunk boundary; a worker
+    whose batch has died exits (at once when idle, after its job stopped otherwise)."""
     global _STOP
     _STOP = True
+    if not _BUSY and _orphaned():
+        os._exit(stops.status(signum))
 
 
-def _worker_init(threads=1):
-    """Pool worker initializer: SIGINT only sets the stop flag (no KeyboardInterrupt, no
-    traceback); the engine and the text formatter get `threads` cores (they spread a
-    trajectory's samples over the cores themselves: workers x threads must not exceed the
-    cores, or the threads oversubscribe them and a batch runs several times slower); the
-    compiled engine is loaded once."""
-    signal.signal(signal.SIGINT, _on_sigint)
+def _die_with(parent):
+    """Ask the kernel for SIGTERM when the parent dies (Linux's PR_SET_PDEATHSIG); without
+    it (another system) a worker outlives a SIGKILLed batch until its queue breaks."""
+    global _PARENT
+    _PARENT = parent
+    try:
+        import ctypes
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGTERM, 0, 0, 0)          # 1: PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        return
+    if os.getppid() != parent:                          # it died before we asked
+        os.kill(os.getpid(), signal.SIGTERM)
+
+
+def _worker_init(threads=1, parent=None):
+    """Pool worker initializer: a stop signal only sets the stop flag (no
+    KeyboardInterrupt, no traceback); the engine and the text formatter get `threads`
+    cores (they spread a trajectory's samples over the cores themselves: workers x
+    threads must not exceed the cores, or the threads oversubscribe them and a batch runs
+    several times slower); the compiled engine is loaded once."""
+    for s in stops.STOP_SIGNALS:
+        signal.signal(s, _on_stop)
     if hasattr(signal, "pthread_sigmask"):
-        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, set(stops.STOP_SIGNALS))
+    if parent is not None:
+        _die_with(parent)
     set_cores(threads)
 
 
-class _SigintDeferred:
-    """While the pool starts its workers, a Ctrl-C is held back and raised as
-    KeyboardInterrupt when the block ends (not in the middle of starting a process, which
-    would leave an orphaned worker).  SIGINT is also blocked in this thread, so the
-    workers (which inherit the signal mask) start with it blocked until `_worker_init` has
+class _StopsDeferred:
+    """While the pool starts its workers, a stop signal is held back and raised as `Stop`
+    when the block ends (not in the middle of starting a process, which would leave an
+    orphaned worker).  The stop signals are also blocked in this thread, so the workers
+    (which inherit the signal mask) start with them blocked until `_worker_init` has
     installed their handler (another thread of this process, e.g. a BLAS thread, may still
-    take the signal: hence the handler)."""
+    take a signal: hence the handlers)."""
 
     def __enter__(self):
-        self.caught, self.handler, self.mask = False, None, None
+        self.caught, self.handlers, self.mask = None, {}, None
         if threading.current_thread() is not threading.main_thread():
             return self
-        self.handler = signal.getsignal(signal.SIGINT)
-        if self.handler in (signal.SIG_IGN, None):
-            self.handler = None
-            return self
-        signal.signal(signal.SIGINT, self._hold)
-        if hasattr(signal, "pthread_sigmask"):
-            self.mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        for s in stops.STOP_SIGNALS:
+            handler = signal.getsignal(s)
+            if handler not in (signal.SIG_IGN, signal.SIG_DFL, None):
+                self.handlers[s] = handler
+                signal.signal(s, self._hold)
+        if self.handlers and hasattr(signal, "pthread_sigmask"):
+            self.mask = signal.pthread_sigmask(signal.SIG_BLOCK, set(self.handlers))
         return self
 
     def _hold(self, signum, frame):
-        self.caught = True
+        self.caught = signum
 
     def __exit__(self, exc_type, exc, tb):
-        if self.handler is not None:
-            signal.signal(signal.SIGINT, self.handler)
+        for s, handler in self.handlers.items():
+            signal.signal(s, handler)
         if self.mask is not None:
             signal.pthread_sigmask(signal.SIG_SETMASK, self.mask)
-        if self.caught and exc_type is None:
-            raise KeyboardInterrupt
+        if self.caught is not None and exc_type is None:
+            raise stops.Stop(self.caught)
         return False
 
 
@@ -312,12 +357,16 @@ def default_workers() -> int:
     return CORES
 
 
+def _files(job: Job) -> list:
+    """The job's output, then its figure files if it draws any."""
+    figures = [] if job.plot_dir is None else [os.path.join(job.plot_dir, f)
+                                               for f in _figure_names()]
+    return [job.output] + figures
+
+
 def is_done(job: Job) -> bool:
     """The job's output exists (and, if it draws figures, every figure file)."""
-    if not os.path.isfile(job.output):
-        return False
-    return job.plot_dir is None or all(os.path.isfile(os.path.join(job.plot_dir, f))
-                                       for f in _figure_names())
+    return all(os.path.isfile(f) for f in _files(job))
 
 
 def run_batch(batch: Batch, workers=None, scheduler=None, skip_existing=False, progress=None,
@@ -332,6 +381,8 @@ def run_batch(batch: Batch, workers=None, scheduler=None, skip_existing=False, p
     todo = []
     for job in batch.jobs:
         if skip_existing and is_done(job):
+            for f in _files(job):           # what a killed earlier run left beside them
+                remove_stale(f)
             results[job.name] = JobResult(job.name, job.robot, job.trajectory, "skipped",
                                           output=job.output)
         else:
@@ -347,7 +398,7 @@ def run_batch(batch: Batch, workers=None, scheduler=None, skip_existing=False, p
     futures = {}
     try:
         executor, client = _executor(workers, scheduler, len(todo), connect_timeout)
-        with _SigintDeferred():
+        with _StopsDeferred():
             for job in todo:
                 # a cluster's workers have their own working directory, and their
                 # threads are the parallelism: one engine thread per job
@@ -361,9 +412,9 @@ def run_batch(batch: Batch, workers=None, scheduler=None, skip_existing=False, p
             done += 1
             if progress:
                 progress(r, done, total)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as e:
         _stop(executor, client, futures)
-        raise Interrupted(done, total) from None
+        raise Interrupted(done, total, stops.signal_of(e)) from None
     except BaseException:
         _stop(executor, client, futures)
         raise
@@ -437,8 +488,25 @@ def _executor(workers, scheduler, njobs, connect_timeout=CONNECT_TIMEOUT):
     # 'spawn': fresh worker interpreters; forking a process that holds threads (the
     # engine's pool, a notebook's) can deadlock the child
     ctx = multiprocessing.get_context("spawn")
+    _quiet_resource_tracker()
     return ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_worker_init,
-                               initargs=(max(1, cores // n),)), None
+                               initargs=(max(1, cores // n), os.getpid())), None
+
+
+def _quiet_resource_tracker():
+    """Start multiprocessing's resource tracker with its stderr on /dev/null: when a
+    SIGKILL ends the batch, the tracker outlives it by a moment and would otherwise print
+    a warning about the pool's semaphores on the terminal of a process that is gone."""
+    from multiprocessing import resource_tracker
+    saved = sys.stderr
+    try:
+        with open(os.devnull, "w") as null:
+            sys.stderr = null
+            resource_tracker.ensure_running()
+    except OSError:
+        pass
+    finally:
+        sys.stderr = saved
 
 
 def write_summary(path, results):

@@ -15,6 +15,7 @@ import click
 from ..core.errors import OutputError, SpecError
 from ..core.registry import (CONNECT_TIMEOUT, FIGURE_FORMATS, MAX_STEP, POLES, PROFILES,
                              RESULT_FORMATS, VERSION)
+from . import stops
 from .report import fail as _fail
 
 
@@ -32,8 +33,9 @@ def reports_errors(fn):
             return fn(*args, **kwargs)
         except (SpecError, OutputError) as e:
             _fail(e)
-        except KeyboardInterrupt:
-            _fail("interrupted; no output written", 130)
+        except KeyboardInterrupt as e:     # Ctrl-C, SIGTERM or SIGHUP (see `stops`)
+            signum = stops.signal_of(e)
+            _fail(f"{stops.what(signum)}; no output written", stops.status(signum))
         except BrokenPipeError:       # the reader went away (`ejnea validate ... | head -1`):
             _quiet_exit()             # stop quietly, as Unix tools do
         except OSError as e:
@@ -62,6 +64,7 @@ class OneLineErrors(click.Group):
     """Usage errors, too, as one line `error: ...` (exit status 2, as click uses)."""
 
     def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
+        stops.install()
         try:
             rv = super().main(args=args, prog_name=prog_name, complete_var=complete_var,
                               standalone_mode=False, **extra)
@@ -70,8 +73,9 @@ class OneLineErrors(click.Group):
             _fail(f"{e.format_message()} (see '{cmd} --help')", e.exit_code)
         except click.ClickException as e:
             _fail(e.format_message(), e.exit_code)
-        except click.Abort:
-            _fail("interrupted", 130)
+        except click.Abort as e:
+            signum = stops.signal_of(e)
+            _fail(stops.what(signum), stops.status(signum))
         sys.exit(rv if isinstance(rv, int) else 0)
 
 

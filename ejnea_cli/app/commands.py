@@ -17,6 +17,7 @@ from ..core.nominal import check_pair
 from ..core.registry import POLES, TRACK
 from ..io.results import output_format, output_target
 from ..io.specs import load_any, load_gains, load_robot, load_trajectory
+from . import stops
 from .batch import (Interrupted, job_format, load_manifest, plan, run_batch, summary_table,
                     write_summary)
 from .pipeline import feedforward_to_file, write_result
@@ -132,9 +133,8 @@ def batch(manifest, robot, trajectories, output_dir, fmt, profile, workers, sche
         if bar is not None:
             bar.__exit__(None, None, None)
     if stopped is not None:
-        _fail(f"interrupted after {stopped.done} of {stopped.total} jobs; their outputs are "
-              "complete and nothing half-written is left (rerun with --skip-existing to "
-              "resume)", 130)
+        _fail(f"{stopped}; their outputs are complete and nothing half-written is left "
+              "(rerun with --skip-existing to resume)", stops.status(stopped.signum))
     write_summary(out / "summary.csv", results)
     click.echo(summary_table(results))
     failed = [r for r in results if r.status == "failed"]

@@ -6,5 +6,8 @@ import click
 
 
 def fail(message, code=1):
-    click.echo(f"error: {message}", err=True)
+    try:
+        click.echo(f"error: {message}", err=True)
+    except OSError:          # stderr is gone (a hung-up terminal, a closed pipe)
+        pass
     sys.exit(code)

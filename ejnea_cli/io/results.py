@@ -4,13 +4,17 @@ and atomically, and read back.
 A file is written under a temporary name beside its destination and renamed
 into place only when complete, so a failed or killed run never leaves a
 half-written file and never touches an existing one; a rosbag2 bag directory likewise
-(`atomic_dir`).
+(`atomic_dir`).  The temporary name, `.NAME.PID.XXXXXXXX.part`, names the process that
+writes it, which holds it locked: one that a SIGKILL left behind is removed by the next
+run writing the same output (`remove_stale`).
 """
 from __future__ import annotations
 
 import errno
+import fcntl
 import json
 import os
+import re
 import shutil
 import stat
 import tempfile
@@ -71,6 +75,75 @@ def refuse_inputs(output, inputs, others=()):
 TEMPORARY_NAME_CHARS = 64     # of the destination's name in a temporary name (NAME_MAX: 255)
 
 
+def _temporary_prefix(target: Path) -> str:
+    return f".{target.name[:TEMPORARY_NAME_CHARS]}.{os.getpid()}."
+
+
+def _lock(fd):
+    """Hold a temporary file (or directory) locked while it is written; the kernel drops
+    the lock when the process ends, however it ends."""
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:          # a file system without locks: the process id still guards it
+        pass
+
+
+def _running(pid) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:          # another user's process
+        return True
+    return True
+
+
+def _unlocked(path) -> bool:
+    """No process (here, or on another host sharing the file system) holds it locked."""
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)
+    except OSError:
+        return False
+    try:
+        st = os.fstat(fd)
+        if not (stat.S_ISREG(st.st_mode) or stat.S_ISDIR(st.st_mode)):
+            return False
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        return True
+    except OSError:
+        return False
+    finally:
+        os.close(fd)
+
+
+def remove_stale(path):
+    """Remove the temporary files that earlier runs writing `path` left when something
+    killed them without a chance to clean up (SIGKILL, a power cut): those whose process
+    is no longer running and that nobody holds locked.  Another run's file in the making
+    is never touched."""
+    path = Path(path)
+    target = Path(os.path.realpath(path)) if path.is_symlink() else path
+    own = re.compile(re.escape(f".{target.name[:TEMPORARY_NAME_CHARS]}.")
+                     + r"(\d+)\.[a-z0-9_]{8}\.part\Z")
+    try:
+        entries = list(os.scandir(target.parent or "."))
+    except OSError:
+        return
+    for e in entries:
+        m = own.match(e.name)
+        if m is None or _running(int(m.group(1))) or not _unlocked(e.path):
+            continue
+        try:
+            if e.is_dir(follow_symlinks=False):
+                shutil.rmtree(e.path)
+            else:
+                os.unlink(e.path)
+        except OSError:
+            pass
+
+
 @contextmanager
 def atomic_file(path):
     """A binary file object that becomes `path` only if the block completes.
@@ -102,11 +175,13 @@ def atomic_file(path):
         raise OutputError(f"{path}: is {what}")
     target = Path(os.path.realpath(path)) if path.is_symlink() else path
     mode = stat.S_IMODE(st.st_mode) if st is not None else 0o666 & ~_UMASK
+    remove_stale(target)
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name[:TEMPORARY_NAME_CHARS]}.",
-                                   suffix=".part", dir=target.parent or ".")
+        fd, tmp = tempfile.mkstemp(prefix=_temporary_prefix(target), suffix=".part",
+                                   dir=target.parent or ".")
     except OSError as e:
         raise OutputError(f"{path}: cannot write: {e.strerror or e}") from None
+    _lock(fd)
     try:
         with os.fdopen(fd, "wb") as f:
             yield f
@@ -154,11 +229,14 @@ def atomic_dir(path):
     complete or not at all. `path` must be absent or an empty directory."""
     check_bag_dir(path)
     target = Path(path)
+    remove_stale(target)
     try:
-        tmp = tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".part",
+        tmp = tempfile.mkdtemp(prefix=_temporary_prefix(target), suffix=".part",
                                dir=target.parent or ".")
+        held = os.open(tmp, os.O_RDONLY)
     except OSError as e:
         raise OutputError(f"{path}: cannot write: {e.strerror or e}") from None
+    _lock(held)
     try:
         yield Path(tmp)
         os.chmod(tmp, 0o777 & ~_UMASK)
@@ -171,6 +249,8 @@ def atomic_dir(path):
                 raise OutputError(f"{path}: exists and is not empty") from None
             raise OutputError(f"{path}: cannot write: {e.strerror or e}") from None
         raise
+    finally:
+        os.close(held)
 
 
 class Target(NamedTuple):
