@@ -166,8 +166,9 @@ def test_track_and_simulate_commands_write_their_columns(tmp_path):
 
 
 @pytest.mark.parametrize("args,fragment", [
-    (["--poles", "0"], "--poles: must be > 0"),
-    (["--poles", "-3"], "--poles: must be > 0"),
+    (["--poles", "0"], "--poles: must be in [0.001, 10000]"),
+    (["--poles", "-3"], "--poles: must be in [0.001, 10000]"),
+    (["--poles", "1e-300"], "--poles: must be in [0.001, 10000] (1/s), got 1e-300"),
     (["--control-period", "0.003"], "does not divide the sample time"),
     (["--control-period", "-0.001"], "does not divide the sample time"),
     (["--plant", str(LWR)], "has 7 joints"),

@@ -8,6 +8,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import ejnea_cli
@@ -368,3 +369,215 @@ def test_skip_existing_removes_what_a_killed_run_left(tmp_path):
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     assert "skipped" in r.stdout and not stale.exists()
+
+
+# ---- sizes without bounds (point 6) ------------------------------------------------------
+
+@pytest.mark.parametrize("samples,per_sample,hold,most", [
+    (5, 10, 0, 25), (5, 10, 2, 7), (4, 9, 3, 4), (3, 7, 0, 7), (2, 1, 0, 1), (6, 100, 0, 1000)])
+def test_step_blocks_cover_every_step_once_within_their_size(samples, per_sample, hold, most):
+    """Against a brute-force list of every step: each step in one block, blocks within
+    `most` steps (or one control period), none across a control period, and each sample
+    recorded by the block whose first step is its step."""
+    from ejnea_cli.core.control import step_blocks
+    blocks = list(step_blocks(samples, per_sample, hold, most))
+    steps = [s for s0, n, _, _ in blocks for s in range(s0, s0 + n)]
+    assert steps == list(range((samples - 1) * per_sample))
+    assert all(n <= max(most, hold) for _, n, _, _ in blocks)
+    if hold:
+        assert all(s0 % hold == 0 and n % hold == 0 for s0, n, _, _ in blocks)
+    recorded = {}
+    for s0, n, k0, k1 in blocks:
+        for k in range(k0, k1):
+            recorded[k] = s0 + (k - k0) * per_sample
+            assert s0 <= recorded[k] < s0 + n
+    assert recorded == {k: k * per_sample for k in range(samples - 1)}
+
+
+@pytest.mark.parametrize("control_period", [None, 0.001])
+def test_simulating_in_small_blocks_changes_nothing(monkeypatch, control_period):
+    """Compiled calls of a few steps (inside a sample interval, many per sample) give the
+    very numbers of calls over many samples: the blocks only bound the buffers."""
+    from ejnea_cli.core import control
+    robot, traj = ejnea_cli.load_robot(PLANAR), ejnea_cli.load_trajectory(PLANAR_TRAJ)
+    gains = control.Gains.from_poles(20.0, robot.N)
+    whole = control.run(robot, traj, gains, 0.01, control_period, max_step=2e-4)
+    monkeypatch.setattr(control, "STEPS_PER_CALL", 4)      # < 25 steps per sample
+    cut = control.run(robot, traj, gains, 0.01, control_period, max_step=2e-4)
+    assert np.array_equal(whole.table(), cut.table())
+
+
+def test_simulation_memory_is_bounded_in_the_steps(monkeypatch):
+    """A million RK4 steps per sample interval no longer means buffers of a million
+    steps: the peak of traced allocations stays that of one block."""
+    import tracemalloc
+    from ejnea_cli.core import control
+    robot = ejnea_cli.load_robot(PLANAR)
+    traj = ejnea_cli.load_trajectory({"name": "short", "unit": "rad", "sample_time": 0.01,
+                                      "duration": 0.02, "start": [0, 0], "goal": [0.1, 0.1]})
+    tracemalloc.start()
+    control.run(robot, traj, None, max_step=0.01 / 200_000)      # 400,000 steps
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    # old: 2n + 1 desired samples of (5, N) and more per call, n = 400,000 steps: > 150 MB
+    assert peak < 40e6, peak
+
+
+def test_too_many_steps_are_refused_in_one_line(tmp_path):
+    r = subprocess.run(EJNEA + ["simulate", str(PLANAR), str(PLANAR_TRAJ), "-o", "s.csv",
+                                "--max-step", "1e-8"], cwd=tmp_path, capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+    assert "RK4 steps for this 3.5 s motion, more than the limit of 1e+08" in r.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("what", ["robot", "trajectory", "urdf"])
+@pytest.mark.parametrize("special", ["fifo", "/dev/zero", "huge"])
+def test_specs_come_only_from_regular_files_of_bounded_size(tmp_path, what, special):
+    """A FIFO would block, /dev/zero never ends, a huge file fills the memory: each is a
+    line naming the file, at once."""
+    if special == "fifo":
+        path = tmp_path / "fifo"
+        os.mkfifo(path)
+    elif special == "huge":
+        path = tmp_path / "huge.yaml"
+        with open(path, "wb") as f:
+            f.truncate(65 * 2**20)          # sparse: 65 MB of nothing, on no disk
+    else:
+        path = Path(special)
+    robot, traj = str(LWR), str(LWR_TRAJ)
+    if what == "robot":
+        robot = str(path)
+    elif what == "trajectory":
+        traj = str(path)
+    else:
+        robot = str(tmp_path / "u.yaml")
+        Path(robot).write_text(f"urdf: {path}\nbase_link: a\ntip_link: b\n"
+                               "drives: {default: {inertia: 1, stiffness: 100}}\n")
+    r = subprocess.run(EJNEA + ["feedforward", robot, traj, "-o", "x.csv"], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=30)
+    why = {"fifo": "is a FIFO, not a regular file", "/dev/zero": "is a character device",
+           "huge": "larger than 64 MB"}[special]
+    assert r.returncode == 1 and r.stderr.count("\n") == 1 and why in r.stderr, r.stderr
+    assert str(path) in r.stderr and not (tmp_path / "x.csv").exists()
+
+
+# ---- a specific line where 'internal error' was (point 7) ---------------------------------
+
+def _one_error_line(r, *fragments):
+    assert r.returncode == 1 and r.stderr.count("\n") == 1, r.stderr
+    assert r.stderr.startswith("error: ") and "internal error" not in r.stderr, r.stderr
+    for f in fragments:
+        assert f in r.stderr, r.stderr
+
+
+def _run(tmp_path, *args):
+    return subprocess.run(EJNEA + [str(a) for a in args], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=60)
+
+
+REST = "name: x\nunit: rad\nsample_time: 0.01\nduration: {d}\nstart: [0, 0]\ngoal: [1, 1]\n"
+
+
+@pytest.mark.parametrize("text,fragments", [
+    (REST.format(d="9" * 5000), ["x.yaml: not valid YAML at line 4, column 11: an integer of "
+                                 "5000 characters"]),
+    ("a: " + "[" * 10000 + "]" * 10000 + "\n", ["x.yaml: not valid YAML: nested too deeply"]),
+    (REST.format(d='"2*' + "9" * 5000 + '"'), ["duration: not a number or an expression of "
+                                               "pi: '2*999", "... (5002 characters)"]),
+], ids=["5000-digits", "nested-10000-deep", "long-expression-echo"])
+def test_numbers_and_nesting_beyond_reason_are_one_line(tmp_path, text, fragments):
+    (tmp_path / "x.yaml").write_text(text)
+    r = _run(tmp_path, "validate", "x.yaml")
+    _one_error_line(r, *fragments)
+    assert len(r.stderr) < 200
+
+
+def _foreign_results(tmp_path):
+    """An ejnea CSV with one value spoiled, and MCAP files of the JSON channel whose t is
+    not a finite number."""
+    import csv
+    import json
+    from mcap.writer import Writer
+    r = _run(tmp_path, "feedforward", PLANAR, PLANAR_TRAJ, "-o", "ok.csv")
+    assert r.returncode == 0, r.stderr
+    rows = list(csv.reader(open(tmp_path / "ok.csv")))
+    cases = {}
+    for name, spoil in (("allnan", lambda r: [r[0]] + ["nan"] * (len(r) - 1)),
+                        ("tinf", lambda r: ["inf"] + r[1:]), ("tstr", lambda r: ["abc"] + r[1:])):
+        with open(tmp_path / f"{name}.csv", "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(rows[0])
+            w.writerows([spoil(r) if k == 1 else r for k, r in enumerate(rows[1:6])])
+        cases[f"{name}.csv"] = name
+    for name, t in (("minf", float("inf")), ("mstr", "abc")):
+        with open(tmp_path / f"{name}.mcap", "wb") as f:
+            w = Writer(f)
+            w.start()
+            sid = w.register_schema("x", "jsonschema", b"{}")
+            cid = w.register_channel("/ejnea/feedforward", "json", sid)
+            for k in range(3):
+                msg = {"t": t if k == 1 else 0.1 * k}
+                msg.update({q: [0.0, 1.0] for q in ("q", "dq", "ddq", "d3q", "d4q", "phi", "tau",
+                                                     "tau_diff", "theta_m")})
+                w.add_message(cid, log_time=k, publish_time=k, data=json.dumps(msg).encode())
+            w.finish()
+    return ["allnan.csv", "tinf.csv", "tstr.csv", "minf.mcap", "mstr.mcap"]
+
+
+def test_plot_of_values_no_result_holds_is_one_line(tmp_path):
+    expected = {"allnan.csv": "(q_1 is nan at line 3)", "tinf.csv": "(t is inf at line 3)",
+                "tstr.csv": "(line 3, t: not a number: 'abc')",
+                "minf.mcap": "(t is inf at sample 2)", "mstr.mcap": "could not convert"}
+    for name in _foreign_results(tmp_path):
+        r = _run(tmp_path, "plot", name, "-o", f"fig_{name}")
+        _one_error_line(r, f"{name}: not an ejnea result file", expected[name])
+        assert not (tmp_path / f"fig_{name}").exists()
+
+
+@pytest.mark.parametrize("command", ["feedforward", "track", "simulate"])
+def test_a_robot_whose_gravity_overflows_is_blamed_not_the_motion(tmp_path, command):
+    spec = LWR.read_text().replace("gravity: [0, 0, -9.81]", "gravity: [0, 0, -1e308]")
+    assert "1e308" in spec
+    (tmp_path / "heavy.yaml").write_text(spec)
+    r = _run(tmp_path, command, "heavy.yaml", LWR_TRAJ, "-o", "x.csv")
+    _one_error_line(r, "heavy.yaml: tau at rest is not finite", "(gravity, masses or lengths")
+    assert str(LWR_TRAJ) not in r.stderr and not (tmp_path / "x.csv").exists()
+
+
+# ---- numbers decided exactly (point 8) --------------------------------------------------
+
+def test_spring_monotonicity_is_decided_exactly(tmp_path):
+    """[1e-300, 0, 0, 1e300] is strictly increasing (psi' = 1e-300 + 7e300 phi^6 > 0): a
+    root-finding tolerance refused it.  Springs whose psi' has a positive root, even a
+    double one, are refused."""
+    def spring(coeffs):
+        (tmp_path / "r.yaml").write_text(MERGE.replace("stiffness: 250",
+                                                       f"stiffness: {{polynomial: {coeffs}}}"))
+        return subprocess.run(EJNEA + ["validate", "r.yaml"], cwd=tmp_path,
+                              capture_output=True, text=True)
+    assert spring("[1e-300, 0, 0, 1e300]").returncode == 0
+    assert spring("[1e300, 0, 0, 1e-300]").returncode == 0
+    # psi' = 1 - 6 x + 9 x^2 = (1 - 3x)^2, x = phi^2: zero at phi = 1/sqrt(3) exactly
+    r = spring("[1, -2, 1.8]")
+    assert r.returncode == 1 and "not strictly increasing" in r.stderr, r.stderr
+    assert "phi = +-0.57735" in r.stderr
+    # just below and above: psi' = 1 - 6x + (9 -+ 1e-9) x^2 has two roots, or none
+    assert spring("[1, -2, 1.7999999998]").returncode == 1
+    assert spring("[1, -2, 1.8000000002]").returncode == 0
+
+
+def test_positive_roots_count_against_polynomials_of_known_roots():
+    """Integer roots, repeated or not, multiplied out in integers: exact coefficients
+    (below 2^53), so the count must be exactly the distinct positive roots."""
+    from ejnea_cli.io.specs import positive_roots
+    rng = np.random.default_rng(7)
+    for _ in range(300):
+        roots = [int(r) for r in rng.integers(-300, 300, rng.integers(1, 6)) if r != 0]
+        if rng.random() < 0.3 and roots:
+            roots.append(roots[0])                               # a double root
+        coeffs = [1]
+        for r in roots:                                          # times (x - r)
+            coeffs = [a - r * b for a, b in zip([0] + coeffs, coeffs + [0])]
+        assert positive_roots([float(c) for c in coeffs]) == len({r for r in roots if r > 0})

@@ -28,7 +28,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from ..core.cores import CORES, set_cores
-from ..core.errors import OutputError, SpecError
+from ..core.errors import OutputError, SpecError, echo
 from ..core.registry import CONNECT_TIMEOUT, PROFILES, RESULT_FORMATS
 from ..io.results import atomic_file, remove_stale
 from ..io.specs import Node, load_robot, load_trajectory, read_yaml
@@ -108,10 +108,10 @@ def load_manifest(path, plot=False) -> Batch:
     top.check_keys(MANIFEST_FIELDS, required=("output_dir", "jobs"))
     fmt = data.get("format")
     if fmt is not None and (not isinstance(fmt, str) or fmt.lower() not in RESULT_FORMATS):
-        raise top.error("format", f"unknown format {fmt!r} (valid: {', '.join(RESULT_FORMATS)})")
+        raise top.error("format", f"unknown format {echo(fmt)} (valid: {', '.join(RESULT_FORMATS)})")
     profile = data.get("profile")
     if profile is not None and not isinstance(profile, str):
-        raise top.error("profile", f"unknown profile {profile!r} (valid: {', '.join(PROFILES)})")
+        raise top.error("profile", f"unknown profile {echo(profile)} (valid: {', '.join(PROFILES)})")
     fmt, profile = job_format(fmt, profile, "profile", source)
     raw_dir = top.string("output_dir")
     out_dir = Path(raw_dir)
@@ -134,7 +134,7 @@ def job_format(fmt=None, profile=None, field="profile", source="batch"):
     is an error). Raises SpecError naming `field` of `source`."""
     profile = (profile or PROFILES[0]).lower()
     if profile not in PROFILES:
-        raise SpecError(source, field, f"unknown profile {profile!r} (valid: {', '.join(PROFILES)})")
+        raise SpecError(source, field, f"unknown profile {echo(profile)} (valid: {', '.join(PROFILES)})")
     fmt = (fmt or ("mcap" if profile == "ros2" else "csv")).lower()
     if profile == "ros2" and fmt != "mcap":
         raise SpecError(source, field, f"the profile ros2 is an MCAP profile: it needs the "

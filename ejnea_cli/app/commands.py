@@ -9,12 +9,12 @@ import sys
 import click
 import numpy as np
 
-from ..core.control import Gains, run
+from ..core.control import Gains, integration_plan, run
 from ..core.cores import CORES
 from ..core.errors import OutputError, SpecError
 from ..core.model import Robot
-from ..core.nominal import check_pair
-from ..core.registry import POLES, TRACK
+from ..core.nominal import check_at_rest, check_pair
+from ..core.registry import POLES, POLES_RANGE, TRACK
 from ..io.results import output_format, output_target
 from ..io.specs import load_any, load_gains, load_robot, load_trajectory
 from . import stops
@@ -154,16 +154,26 @@ def _tracking_inputs(robot, trajectory, plant):
         plant_rob = load_robot(plant)
         if plant_rob.N != rob.N:
             raise click.UsageError(f"--plant {plant}: has {plant_rob.N} joints but {robot} has {rob.N}")
+    start = traj.evaluate(traj.times[:1], traj.si_scale(rob))[0, 0]
+    for r in {id(rob): rob, id(plant_rob): plant_rob}.values():
+        check_at_rest(r, start, "the start of the motion")
     return rob, traj, plant_rob
 
 
-def _check_step(max_step, period):
-    """A positive RK4 step, and at most a million of them per sample (or control) period."""
+def _check_step(max_step, traj, control_period=None):
+    """A positive RK4 step, at most a million of them per sample (or control) period and
+    MAX_STEPS in all."""
     if not max_step > 0:
         raise click.BadParameter(f"must be > 0, got {max_step:g}", param_hint="--max-step")
+    period = control_period or traj.sample_time
     if period / max_step > 1e6:
         raise click.BadParameter(f"{max_step:g} s gives more than 1e6 RK4 steps per "
                                  f"{period:g} s period", param_hint="--max-step")
+    try:
+        integration_plan(traj, control_period, max_step)
+    except ValueError as e:
+        raise click.BadParameter(str(e).removeprefix("max_step: "),
+                                 param_hint="--max-step") from None
 
 
 def _write_tracking(output, fmt, res, rob, traj, inputs, extra):
@@ -175,14 +185,13 @@ def track(robot, trajectory, output, fmt, plant, max_step, poles, gains_file, in
     fmt = output_format(output, fmt)
     if poles is not None and gains_file:
         raise click.UsageError("give --poles or --gains, not both")
-    if poles is not None and not 0 < poles <= 1e4:
-        raise click.BadParameter(f"must be > 0 and at most 1e4 (1/s), got {poles:g}",
-                                 param_hint="--poles")
+    if poles is not None and not POLES_RANGE[0] <= poles <= POLES_RANGE[1]:
+        raise click.BadParameter(f"must be in [{POLES_RANGE[0]:g}, {POLES_RANGE[1]:g}] (1/s), "
+                                 f"got {poles:g}", param_hint="--poles")
     if not np.isfinite(initial_error):
         raise click.BadParameter(f"must be finite, got {initial_error}",
                                  param_hint="--initial-error")
     rob, traj, plant_rob = _tracking_inputs(robot, trajectory, plant)
-    _check_step(max_step, control_period or traj.sample_time)
     gains = load_gains(gains_file, rob.N) if gains_file else Gains.from_poles(poles or POLES, rob.N)
     if control_period is not None:
         ratio = traj.sample_time / control_period if control_period > 0 else 0.0
@@ -192,6 +201,7 @@ def track(robot, trajectory, output, fmt, plant, max_step, poles, gains_file, in
         if not control_period > 0 or abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
             raise click.BadParameter(f"{control_period:g} s does not divide the sample time "
                                      f"{traj.sample_time:g} s", param_hint="--control-period")
+    _check_step(max_step, traj, control_period)
     res = run(rob, traj, gains, initial_error, control_period, plant_rob, max_step)
     extra = {"mode": "closed loop", "gains": json.dumps({k: getattr(gains, k).tolist()
                                                           for k in ("K0", "K1", "K2", "K3")}),
@@ -206,7 +216,7 @@ def track(robot, trajectory, output, fmt, plant, max_step, poles, gains_file, in
 def simulate(robot, trajectory, output, fmt, plant, max_step):
     fmt = output_format(output, fmt)
     rob, traj, plant_rob = _tracking_inputs(robot, trajectory, plant)
-    _check_step(max_step, traj.sample_time)
+    _check_step(max_step, traj)
     res = run(rob, traj, None, 0.0, None, plant_rob, max_step)
     extra = {"mode": "open loop", "integration_step": res.step, "plant": plant or robot}
     _write_tracking(output, fmt, res, rob, traj, (robot, trajectory), extra)

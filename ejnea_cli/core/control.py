@@ -30,7 +30,7 @@ from .compiled import (crba_kernel, fl_torque_kernel, ldl_kernel, ldl_solve_kern
 from .engine import (_real, ejnea, finite, motor_side, series, spring_torque,
                      tau_e_derivatives, tip_wrench_in_last_joint)
 from .model import Robot
-from .registry import MAX_STEP, TRACK
+from .registry import MAX_STEP, MAX_STEPS, TRACK
 
 
 def crba(robot: Robot, q) -> np.ndarray:
@@ -198,7 +198,7 @@ def plant_derivative(robot: Robot, x, tau, tip_wrench=None) -> np.ndarray:
 
 # ---- closed-loop tracking and open-loop simulation ----------------------------------
 
-_CHUNK_SAMPLES = 200     # samples simulated per compiled call (bounds the desired-motion buffer)
+STEPS_PER_CALL = 20_000  # RK4 steps per compiled call: bounds the desired-motion buffers
 
 
 @dataclass(frozen=True, eq=False)
@@ -223,6 +223,22 @@ def integration_step(sample_time, control_period=None, max_step=MAX_STEP):
     return base / max(1, int(np.ceil(base / max_step - 1e-9)))
 
 
+def integration_plan(traj, control_period=None, max_step=MAX_STEP):
+    """(h, steps per sample, steps per control period or 0) for `run`; a ValueError when
+    the motion would take more than MAX_STEPS RK4 steps (memory is bounded whatever the
+    number, time is not)."""
+    if not max_step > 0:
+        raise ValueError(f"max_step: must be > 0, got {max_step:g}")
+    h = integration_step(traj.sample_time, control_period, max_step)
+    per_sample = int(round(traj.sample_time / h))
+    steps = (traj.num_samples - 1) * per_sample
+    if steps > MAX_STEPS:
+        raise ValueError(f"max_step: {max_step:g} s gives {steps:.3g} RK4 steps for this "
+                         f"{traj.times[-1] - traj.times[0]:g} s motion, more than the limit "
+                         f"of {MAX_STEPS:.0e}")
+    return h, per_sample, int(round(control_period / h)) if control_period else 0
+
+
 def initial_state(plant: Robot, traj, initial_error=0.0):
     """x0 = (q, theta_m, q', theta_m') at t_0 with q = q_d + E and the link velocity,
     acceleration and jerk equal to the desired ones: theta_m from (4a), theta_m' from (5)."""
@@ -234,6 +250,26 @@ def initial_state(plant: Robot, traj, initial_error=0.0):
     return np.concatenate([q0, q0 + phi, qd[1], qd[1] + dphi])
 
 
+def step_blocks(samples, per_sample, hold=0, most=STEPS_PER_CALL):
+    """The RK4 steps between `samples` samples, `per_sample` steps apart, cut into
+    compiled calls of at most `most` steps (or one sample's), none across a control
+    period (of `hold` steps, dividing per_sample): (first step, steps, samples k0:k1 that
+    it records).  A call records the state at its steps that are multiples of
+    per_sample, counted from its first step: a call that starts inside a sample interval
+    records nothing (k0 == k1)."""
+    if per_sample <= most:
+        every = max(1, most // per_sample)                  # whole samples per call
+        for k0 in range(0, samples - 1, every):
+            k1 = min(k0 + every, samples - 1)
+            yield k0 * per_sample, (k1 - k0) * per_sample, k0, k1
+        return
+    length = max(hold, most - most % hold) if hold else most     # whole control periods
+    for k in range(samples - 1):
+        for s in range(0, per_sample, length):
+            yield (k * per_sample + s, min(length, per_sample - s),
+                   k, k + 1 if s == 0 else k)
+
+
 def run(robot: Robot, traj, gains=None, initial_error=0.0, control_period=None, plant=None,
         max_step=MAX_STEP) -> TrackResult:
     """Simulate the elastic-joint plant along `traj`.  With `gains`: closed loop under
@@ -243,30 +279,30 @@ def run(robot: Robot, traj, gains=None, initial_error=0.0, control_period=None, 
     mode = 1 if gains is None else 0
     fl = None if gains is None else FeedbackLinearization(robot, gains, traj.tip_wrench)
     g = np.zeros((4, robot.N)) if fl is None else fl._gains
-    dt = traj.sample_time
-    h = integration_step(dt, control_period, max_step)
-    per_sample = int(round(dt / h))
-    hold = int(round(control_period / h)) if control_period else 0
+    h, per_sample, hold = integration_plan(traj, control_period, max_step)
     scale = traj.si_scale(robot)
     x = initial_state(plant, traj, initial_error)
     K_total = traj.num_samples
     xs, taus = np.empty((K_total, 4 * robot.N)), np.empty((K_total, robot.N))
+    scratch = (np.empty((1, 4 * robot.N)), np.empty((1, robot.N)))
     ctrl = (robot.model, tip_wrench_in_last_joint(robot, traj.tip_wrench))
     sim = (plant.model, tip_wrench_in_last_joint(plant, traj.tip_wrench))
     t0 = traj.times[0]
-    for k0 in range(0, K_total - 1, _CHUNK_SAMPLES):
-        k1 = min(k0 + _CHUNK_SAMPLES, K_total - 1)
-        n = (k1 - k0) * per_sample
-        th = t0 + (k0 * per_sample + 0.5 * np.arange(2 * n + 1)) * h
-        th[-1] = traj.sample_times(k1, k1 + 1)[0]
+    for s0, n, k0, k1 in step_blocks(K_total, per_sample, hold, STEPS_PER_CALL):
+        th = t0 + (s0 + 0.5 * np.arange(2 * n + 1)) * h      # half steps; on a sample: its time
+        j = np.arange(-s0 % per_sample, n + 1, per_sample)
+        if j.size:
+            k = (s0 + j[0]) // per_sample
+            th[2 * j] = traj.sample_times(k, k + j.size)
         des = traj.evaluate(th, scale)                                  # (5, 2n+1, N)
         end = traj.evaluate(th[2::2], scale, left=True)                 # (5, n, N)
         ff, ff_end = ((ejnea(robot, *des, traj.tip_wrench), ejnea(robot, *end, traj.tip_wrench))
                       if mode == 1 else
                       (np.zeros((2 * n + 1, robot.N)), np.zeros((n, robot.N))))
+        out = (xs[k0:k1], taus[k0:k1]) if k1 > k0 else scratch
         rk4_kernel(mode, *ctrl, *sim, g, x, np.ascontiguousarray(des.transpose(1, 0, 2)), ff,
                    np.ascontiguousarray(end.transpose(1, 0, 2)), ff_end, h, n, hold, per_sample,
-                   xs[k0:k1], taus[k0:k1])
+                   *out)
     # the last sample: state and the torque that would be applied there (one step of
     # length 0 records it)
     tlast = traj.sample_times(K_total - 1)

@@ -86,10 +86,26 @@ def feedforward_chunks(robot: Robot, trajectory: Trajectory, chunk: int = CHUNK)
         bad = [n for n in NAMES if not np.isfinite(getattr(part, n)).all()]
         if bad:   # overflow from extreme values: refuse, so no nan/inf reaches a file
             k = np.flatnonzero(~np.isfinite(getattr(part, bad[0])).all(axis=1))[0]
+            check_at_rest(robot, part.q[k], f"q(t = {t[k]:g} s)")
             raise SpecError(trajectory.source.get("file", "<trajectory>"), None,
                             f"{bad[0]} is not finite at t = {t[k]:g} s (values too large "
                             "or segments too short for double precision)")
         yield part
+
+
+def check_at_rest(robot: Robot, q, where):
+    """The robot itself must give finite torques at rest in the pose q (N,); if it does
+    not (gravity, masses or lengths too large for double precision), the robot is wrong,
+    whatever the motion."""
+    q = np.asarray(q, float)[None]
+    zero = np.zeros_like(q)
+    with np.errstate(all="ignore"):
+        rest = feedforward_at(robot, np.zeros(1), (q, zero, zero, zero, zero))
+    bad = [n for n in NAMES if not np.isfinite(getattr(rest, n)).all()]
+    if bad:
+        raise SpecError(robot.source.get("file", "<robot>"), None,
+                        f"{bad[0]} at rest is not finite at {where} (gravity, masses or "
+                        "lengths too large for double precision)")
 
 
 def feedforward(robot: Robot, trajectory: Trajectory) -> FeedforwardResult:

@@ -111,6 +111,8 @@ FIGURE_FORMATS = ("png", "pdf", "svg")    # figures, by extension or --format
 
 # defaults that the command line shows and the library uses
 MAX_STEP = 1e-4            # s, the largest RK4 step of `track` / `simulate`
+MAX_STEPS = 100_000_000    # RK4 steps of one `track` / `simulate` run, at most
 POLES = 20.0               # 1/s, the default pole of `track`'s error dynamics
+POLES_RANGE = (1e-3, 1e4)  # 1/s, --poles: P^4 stays a normal double, P h stays small
 CONNECT_TIMEOUT = 10.0     # s, to reach a Dask scheduler
 CHUNK = 10_000             # samples computed and written at a time

@@ -425,6 +425,7 @@ def load(path, robot=None):
     if len(shapes) != 1 or len(next(iter(shapes))) != 2 or next(iter(shapes))[0] != len(t):
         raise OutputError(f"{path}: not an ejnea result file (quantities of different sizes)")
     N = next(iter(shapes))[1]
+    _check_finite(path, t, series, needed)
     meta = dict(meta)
     meta["kind"] = kind
     if not meta.get("robot") and not meta.get("trajectory"):
@@ -446,6 +447,27 @@ def load(path, robot=None):
                      if k in ("joint_names", "joint_types")})
     meta["file"] = str(path)
     return t, {q: np.asarray(series[q], float) for q in needed}, meta
+
+
+def _check_finite(path, t, series, needed):
+    """Every time finite and increasing, every value finite (ejnea writes no others): a
+    figure of nan, or with an infinite axis, is no answer."""
+    where = (lambda k: f"line {k + 2}") if path.suffix.lower() == ".csv" else (
+        lambda k: f"sample {k + 1}")
+    bad = np.flatnonzero(~np.isfinite(t))
+    if bad.size:
+        raise OutputError(f"{path}: not an ejnea result file (t is {t[bad[0]]} at "
+                          f"{where(bad[0])})")
+    back = np.flatnonzero(np.diff(t) <= 0)
+    if back.size:
+        raise OutputError(f"{path}: not an ejnea result file (t does not increase at "
+                          f"{where(back[0] + 1)})")
+    for q in needed:
+        bad = np.argwhere(~np.isfinite(np.asarray(series[q], float)))
+        if bad.size:
+            k, j = bad[0]
+            raise OutputError(f"{path}: not an ejnea result file ({q}_{j + 1} is "
+                              f"{series[q][k, j]} at {where(k)})")
 
 
 def _header_only(path) -> bool:

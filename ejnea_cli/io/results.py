@@ -549,7 +549,8 @@ def read_result(path):
     bag = path.is_dir()
     fmt = "mcap" if bag else output_format(path)
     if not bag and not path.is_file():
-        raise OutputError(f"{path}: no such file")
+        exists = path.exists()
+        raise OutputError(f"{path}: {'not a regular file' if exists else 'no such file'}")
     try:
         if bag:
             return _read_bag(path)
@@ -579,7 +580,17 @@ def _read_csv(path):
         header = f.readline().strip().split(",")
     if not header or header[0] != "t" or len(header) < 2:
         raise OutputError(f"{path}: not an ejnea result file (the header must start with 't')")
-    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    try:
+        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    except ValueError as e:
+        at = re.search(r"could not convert string (.*) to float64 at row (\d+), column (\d+)",
+                       str(e))
+        if at is None:
+            raise
+        column = int(at.group(3))
+        name = header[column - 1] if 0 < column <= len(header) else f"column {column}"
+        raise OutputError(f"{path}: not an ejnea result file (line {int(at.group(2)) + 2}, "
+                          f"{name}: not a number: {at.group(1)[:40]})") from None
     groups = {}
     for i, name in enumerate(header[1:], start=1):
         q, _, j = name.rpartition("_")
@@ -606,7 +617,7 @@ def _read_mcap(path):
         rows = [json.loads(msg.data) for _, _, msg in reader.iter_messages(topics=topics)]
     if not rows:
         raise OutputError(f"{path}: not an ejnea result file (no messages on {' or '.join(topics)})")
-    t = np.array([r["t"] for r in rows])
+    t = np.array([r["t"] for r in rows], float)
     series = {k: np.array([r[k] for r in rows], float) for k in rows[0] if k != "t"}
     for k in ("joint_names", "joint_types", "units"):
         if k in meta:

@@ -16,11 +16,12 @@ import numpy as np
 import yaml
 
 from ..core.control import Gains
-from ..core.errors import SpecError
+from ..core.errors import ECHO_CHARS, SpecError, echo
 from ..core.model import (DEFAULT_GRAVITY, PRISMATIC, REVOLUTE, Robot, from_dh, inertia_problem,
                           with_payload)
 from ..core.trajectory import Trajectory
 from . import urdf as urdf_mod
+from .inputs import read_input
 
 
 # ---- reading ---------------------------------------------------------------------------
@@ -42,10 +43,21 @@ class _UniqueKeyLoader(yaml.SafeLoader):
                     continue
                 if key in seen:
                     raise yaml.constructor.ConstructorError(
-                        None, None, f"duplicate key {key!r}", key_node.start_mark)
+                        None, None, f"duplicate key {echo(key)}", key_node.start_mark)
                 seen.add(key)
             self.flatten_mapping(node)      # '<<' merge keys, merged before own keys
         return super().construct_mapping(node, deep=deep)
+
+    def construct_yaml_int(self, node):
+        try:
+            return super().construct_yaml_int(node)
+        except ValueError:       # beyond Python's 4300 digits of int() (a DoS guard)
+            raise yaml.constructor.ConstructorError(
+                None, None, f"an integer of {len(node.value)} characters (too long to be a "
+                            "number)", node.start_mark) from None
+
+
+_UniqueKeyLoader.add_constructor("tag:yaml.org,2002:int", _UniqueKeyLoader.construct_yaml_int)
 
 
 def read_yaml(path_or_mapping, kind):
@@ -57,7 +69,7 @@ def read_yaml(path_or_mapping, kind):
                                             f"got {_kind(path_or_mapping)}")
     path = Path(path_or_mapping)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = read_input(path).decode("utf-8")
     except IsADirectoryError:
         raise SpecError(path, None, "is a directory, not a YAML file") from None
     except FileNotFoundError:
@@ -70,6 +82,8 @@ def read_yaml(path_or_mapping, kind):
         raise SpecError(repr(str(path)), None, f"cannot read: {e}") from None
     try:
         data = yaml.load(text, Loader=_UniqueKeyLoader)
+    except RecursionError:
+        raise SpecError(path, None, "not valid YAML: nested too deeply") from None
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
@@ -110,7 +124,8 @@ class Node:
             if k not in allowed:
                 close = difflib.get_close_matches(str(k), allowed, n=1)
                 hint = f" (did you mean '{close[0]}'?)" if close else f" (valid: {', '.join(allowed)})"
-                shown = str(k) if isinstance(k, str) and str(k).isprintable() else repr(k)
+                shown = (str(k) if isinstance(k, str) and str(k).isprintable()
+                         and len(str(k)) <= ECHO_CHARS else echo(k))
                 raise self.error(shown, f"unknown field{hint}")
         for k in required:
             if k not in self.data:
@@ -144,7 +159,7 @@ class Node:
         if not isinstance(v, str) or not v.strip():
             raise self.error(key, f"expected a non-empty string, got {_kind(v)}")
         if not v.isprintable():
-            raise self.error(key, f"must be one line of printable text, got {v!r}")
+            raise self.error(key, f"must be one line of printable text, got {echo(v)}")
         return v
 
     def list(self, key):
@@ -195,15 +210,15 @@ def parse_number(raw, node, key):
             raise node.error(key, f"must be finite, got an integer of {len(str(abs(raw)))} digits") from None
     elif isinstance(raw, str):
         if raw.strip().lower().lstrip("+-").lstrip(".") in ("nan", "inf", "infinity"):
-            raise node.error(key, f"must be finite, got {raw.strip()!r}")
+            raise node.error(key, f"must be finite, got {echo(raw.strip())}")
         try:
             if len(raw) > 100:
                 raise ValueError
             v = _eval(ast.parse(raw.strip(), mode="eval"))
         except OverflowError:
-            raise node.error(key, f"must be finite, {raw!r} overflows") from None
+            raise node.error(key, f"must be finite, {echo(raw)} overflows") from None
         except (ValueError, SyntaxError, TypeError, ZeroDivisionError):
-            raise node.error(key, f"not a number or an expression of pi: {raw!r}") from None
+            raise node.error(key, f"not a number or an expression of pi: {echo(raw)}") from None
     else:
         raise node.error(key, f"expected a number, got {_kind(raw)}")
     if not math.isfinite(v):
@@ -287,11 +302,44 @@ def stiffness(node: Node, key="stiffness"):
                                             "spring would soften and turn over")
     # psi'(phi) = sum (2m+1) k_(2m+1) x^m with x = phi^2 >= 0 must have no root x >= 0
     dpoly = [(2 * m + 1) * c for m, c in enumerate(coeffs)]
-    for x in np.roots(dpoly[::-1]) if len(dpoly) > 1 else ():
-        if abs(x.imag) <= 1e-9 * max(abs(x), 1.0) and x.real >= 0:
-            raise SpecError(node.source, where, "not strictly increasing: d tau_e/d phi = 0 at "
-                                                f"phi = +-{np.sqrt(x.real):.6g}")
+    if positive_roots(dpoly):
+        x = max((r.real for r in np.roots(dpoly[::-1]) if r.real > 0),
+                key=lambda r: -abs(np.polyval(dpoly[::-1], r)), default=float("nan"))
+        raise SpecError(node.source, where, "not strictly increasing: d tau_e/d phi = 0 at "
+                                            f"phi = +-{np.sqrt(x):.6g}")
     return coeffs[0], tuple(coeffs[1:])
+
+
+def positive_roots(coeffs) -> int:
+    """The number of distinct roots x > 0 of sum coeffs[m] x^m (coeffs[0] != 0), exactly:
+    Sturm's theorem in rational arithmetic (each float is a rational), so no root-finding
+    tolerance decides, whatever the coefficients' magnitudes."""
+    from fractions import Fraction
+    p = [Fraction(c) for c in coeffs]
+    while p and p[-1] == 0:
+        p.pop()
+    if all(c >= 0 for c in p):
+        return 0                       # no sign change: no positive root (Descartes)
+    chain = [p, [m * c for m, c in enumerate(p)][1:]]
+    while len(chain[-1]) > 1:
+        a, b = chain[-2][:], chain[-1]
+        while len(a) >= len(b):        # a mod b, leading terms first
+            f = a[-1] / b[-1]
+            shift = len(a) - len(b)
+            for i, c in enumerate(b):
+                a[i + shift] -= f * c
+            a.pop()
+            while a and a[-1] == 0:
+                a.pop()
+        if not a:
+            break
+        chain.append([-c for c in a])
+
+    def changes(signs):
+        signs = [s for s in signs if s != 0]
+        return sum(1 for u, v in zip(signs, signs[1:]) if (u > 0) != (v > 0))
+
+    return changes([q[0] for q in chain]) - changes([q[-1] for q in chain])
 
 
 def drive(node: Node, required=("inertia", "stiffness")) -> dict:
@@ -344,10 +392,10 @@ def robot_from_mapping(data, source, base_dir=None) -> Robot:
         j.check_keys(JOINT_FIELDS, required=("type", "dh", "link", "drive"))
         jname = j.string("name") if "name" in j.data else f"j{i + 1}"
         if jname in cols["names"]:
-            raise j.error("name", f"duplicate joint name {jname!r}")
+            raise j.error("name", f"duplicate joint name {echo(jname)}")
         jtype = j.data["type"]
         if not isinstance(jtype, str) or jtype not in JOINT_TYPES:
-            raise j.error("type", f"unknown joint type {jtype!r} (valid: revolute, prismatic)")
+            raise j.error("type", f"unknown joint type {echo(jtype)} (valid: revolute, prismatic)")
         dh = j.child("dh")
         dh.check_keys(DH_FIELDS, required=DH_FIELDS)
         link = j.child("link")
@@ -439,12 +487,12 @@ def _chain_drives(top: Node, entries: dict, chain, model):
         j = model.joints.get(key)
         if j is None:
             close = difflib.get_close_matches(key, names, n=1)
-            why = f"no joint {key!r} in {model.path}" + (f"; did you mean '{close[0]}'?"
+            why = f"no joint {echo(key)} in {model.path}" + (f"; did you mean '{close[0]}'?"
                                                          if close else "")
         elif j.type == "fixed":
-            why = f"joint {key!r} is fixed: it has no drive"
+            why = f"joint {echo(key)} is fixed: it has no drive"
         else:
-            why = f"joint {key!r} is not on the chain {chain.base_link} -> {chain.tip_link}"
+            why = f"joint {echo(key)} is not on the chain {chain.base_link} -> {chain.tip_link}"
         raise top.error(f"drives.{key}", f"{why} (chain joints: {listed})")
     default = entries.get(DEFAULT_DRIVE, {})
     drives = []
@@ -464,9 +512,9 @@ def _chain_drives(top: Node, entries: dict, chain, model):
                                                        f"drives.{DEFAULT_DRIVE}.{f})")
             elif DEFAULT_DRIVE in entries:
                 raise top.error(f"drives.{DEFAULT_DRIVE}.{f}",
-                                f"missing required field (chain joint {jname!r} has no entry)")
+                                f"missing required field (chain joint {echo(jname)} has no entry)")
             else:
-                raise top.error("drives", f"no drive for chain joint {jname!r} and no "
+                raise top.error("drives", f"no drive for chain joint {echo(jname)} and no "
                                           f"'{DEFAULT_DRIVE}' (chain joints: {listed})")
     return drives
 
@@ -499,7 +547,7 @@ def trajectory_from_mapping(data, source) -> Trajectory:
     name = top.string("name") if "name" in data else Path(source).stem
     unit = data.get("unit", "rad")
     if unit not in UNITS:
-        raise top.error("unit", f"unknown unit {unit!r} (valid: rad, deg)")
+        raise top.error("unit", f"unknown unit {echo(unit)} (valid: rad, deg)")
     dt = top.number("sample_time", positive=True)
     if waypoint_form:
         nodes = top.list("waypoints")

@@ -60,13 +60,13 @@ import difflib
 import re
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
-from ..core.errors import SpecError
+from ..core.errors import ECHO_CHARS, SpecError, echo
 from ..core.model import (PRISMATIC, REVOLUTE, Robot, axis_rotation, inertia_problem,
                           merge_inertia, rpy_matrix)
+from .inputs import read_input
 
 MOVING = {"revolute": REVOLUTE, "continuous": REVOLUTE, "prismatic": PRISMATIC}
 JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
@@ -86,7 +86,7 @@ def _tag(el) -> str:
 
 
 def _shown(name) -> str:
-    return name if name.isprintable() else repr(name)
+    return name if name.isprintable() and len(name) <= ECHO_CHARS else echo(name)
 
 
 def _hint(name, choices) -> str:
@@ -134,7 +134,7 @@ class Urdf:
                 raise SpecError(path, field, "defined twice")
             jtype = el.get("type")
             if jtype not in JOINT_TYPES:
-                raise SpecError(path, f"{field}.type", f"unknown joint type {jtype!r} "
+                raise SpecError(path, f"{field}.type", f"unknown joint type {echo(jtype)} "
                                                        f"(valid: {', '.join(JOINT_TYPES)})")
             ends = []
             for end in ("parent", "child"):
@@ -143,7 +143,7 @@ class Urdf:
                 if not link:
                     raise SpecError(path, f"{field}.{end}", "missing (<" + end + ' link="..."/>)')
                 if link not in self.links:
-                    raise SpecError(path, f"{field}.{end}", f"no link {link!r} in the URDF"
+                    raise SpecError(path, f"{field}.{end}", f"no link {echo(link)} in the URDF"
                                                             + _hint(link, self.links))
                 ends.append(link)
             j = _Joint(name, jtype, ends[0], ends[1], el)
@@ -162,12 +162,12 @@ class Urdf:
         try:
             v = np.array([float(x) for x in text.split()])
         except ValueError:
-            raise SpecError(self.path, field, f"not a number: {text!r}") from None
+            raise SpecError(self.path, field, f"not a number: {echo(text)}") from None
         if len(v) != n:
             raise SpecError(self.path, field, f"expected {n} number{'s' if n > 1 else ''}, "
-                                              f"got {text!r}")
+                                              f"got {echo(text)}")
         if not np.isfinite(v).all():
-            raise SpecError(self.path, field, f"must be finite, got {text!r}")
+            raise SpecError(self.path, field, f"must be finite, got {echo(text)}")
         return v
 
     def _origin(self, el, field):
@@ -188,7 +188,7 @@ class Urdf:
         unit = a / scale if scale > 0 else a     # is 1 1 1, with no overflow on the way
         norm_unit = float(np.linalg.norm(unit))
         if not scale * norm_unit > 1e-12:
-            raise SpecError(self.path, field, f"must not be zero, got {el.get('xyz')!r}")
+            raise SpecError(self.path, field, f"must not be zero, got {echo(el.get('xyz'))}")
         return a if scale * norm_unit == 1.0 else unit / norm_unit
 
     def inertial(self, link: str):
@@ -245,9 +245,9 @@ class Urdf:
         """The joints from base to tip (ChainError when there is no such path)."""
         for key, link in (("base_link", base), ("tip_link", tip)):
             if link not in self.links:
-                raise ChainError(key, f"no link {link!r} in {self.path}" + _hint(link, self.links))
+                raise ChainError(key, f"no link {echo(link)} in {self.path}" + _hint(link, self.links))
         if base == tip:
-            raise ChainError("tip_link", f"is the same link as base_link ({base!r}): the chain "
+            raise ChainError("tip_link", f"is the same link as base_link ({echo(base)}): the chain "
                                          "has no joints")
         path, link, seen = [], tip, {tip}
         while link != base:
@@ -256,9 +256,9 @@ class Urdf:
                 raise self._tree_error(link)
             if not js:
                 hint = "; base_link is below tip_link: swap them?" if self._below(base, tip) else ""
-                raise ChainError("tip_link", f"{tip!r} is not below base_link {base!r} in "
-                                             f"{self.path}: no path between them (above {tip!r} "
-                                             f"the tree ends at {link!r}){hint}")
+                raise ChainError("tip_link", f"{echo(tip)} is not below base_link {echo(base)} in "
+                                             f"{self.path}: no path between them (above {echo(tip)} "
+                                             f"the tree ends at {echo(link)}){hint}")
             path.append(js[0])
             link = js[0].parent
             if link in seen:
@@ -292,7 +292,7 @@ class Urdf:
         moving = [j for j in path if j.type in MOVING]
         if not moving:
             raise ChainError("tip_link", f"no revolute, continuous or prismatic joint between "
-                                         f"base_link {base_link!r} and {tip_link!r}")
+                                         f"base_link {echo(base_link)} and {echo(tip_link)}")
         N = len(moving)
         R_tree, p_tree = np.zeros((N, 3, 3)), np.zeros((N, 3))
         mass, com, inertia = np.zeros(N), np.zeros((N, 3)), np.zeros((N, 3, 3))
@@ -316,8 +316,8 @@ class Urdf:
                 elif b is not moving[i + 1]:
                     raise SpecError(
                         self.path, f"joint[{_shown(b.name)}]",
-                        f"branches off the chain at link {b.parent!r}: the chain between "
-                        f"base_link {base_link!r} and tip_link {tip_link!r} must be serial "
+                        f"branches off the chain at link {echo(b.parent)}: the chain between "
+                        f"base_link {echo(base_link)} and tip_link {echo(tip_link)} must be serial "
                         "(links hanging off it by moving joints are out of scope)")
             m, c, I = self._merge(poses, j)
             mass[i], com[i], inertia[i] = m, Ra.T @ c, Ra.T @ I @ Ra
@@ -339,17 +339,17 @@ class Urdf:
             parts.append((m, R @ c + p, R @ I @ R.T))
         m = sum(x[0] for x in parts)
         start = next(iter(poses))
-        what = (f"link {start!r}" if len(poses) == 1 else
+        what = (f"link {echo(start)}" if len(poses) == 1 else
                 f"links {', '.join(map(repr, poses))} (fixed together)")
         if not m > 0:
             raise SpecError(self.path, f"link[{_shown(start)}]",
-                            f"the body moved by joint {joint.name!r} ({what}) has no mass: "
+                            f"the body moved by joint {echo(joint.name)} ({what}) has no mass: "
                             "give it an <inertial> with mass > 0")
         m, c, I = merge_inertia(parts)
         lam = np.linalg.eigvalsh(I)
         if lam[0] <= 1e-9 * max(abs(lam).max(), 1e-300):
             raise SpecError(self.path, f"link[{_shown(start)}]",
-                            f"the inertia of the body moved by joint {joint.name!r} ({what}) is "
+                            f"the inertia of the body moved by joint {echo(joint.name)} ({what}) is "
                             f"not positive definite (principal moments "
                             f"{', '.join(f'{x:.6g}' for x in lam)})")
         return m, c, I
@@ -388,7 +388,7 @@ def read_urdf(path, shown=None) -> Urdf:
     """Parse a URDF file.  OSError (missing, unreadable) propagates for the caller to
     attribute; bad XML or a bad URDF raises SpecError naming the file (`shown`)."""
     shown = str(path) if shown is None else shown
-    data = Path(path).read_bytes()
+    data = read_input(path)
     try:
         root = ET.fromstring(data)
     except ET.ParseError as e:

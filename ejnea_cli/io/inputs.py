@@ -1,0 +1,42 @@
+"""Reading an input file whole (a spec, a URDF): only a regular file, of bounded size.
+
+A FIFO would block until someone writes into it, a device such as /dev/zero never ends;
+a file larger than `MAX_INPUT_BYTES` is refused before it fills the memory.  Each case
+is an OSError whose `strerror` says what is wrong, so that callers report it like a
+missing or unreadable file."""
+from __future__ import annotations
+
+import errno
+import os
+import stat
+
+MAX_INPUT_BYTES = 64 * 2**20     # a spec or URDF file (documented in the README)
+
+_KINDS = ((stat.S_ISFIFO, "a FIFO"),
+          (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+          (stat.S_ISSOCK, "a socket"))
+
+
+class NotARegularFile(OSError):
+    """The input is not a regular file of bounded size."""
+
+
+def read_input(path, limit=MAX_INPUT_BYTES) -> bytes:
+    """The bytes of the regular file `path`, at most `limit` of them."""
+    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)     # a FIFO: do not wait for a writer
+    try:
+        mode = os.fstat(fd).st_mode
+        if stat.S_ISDIR(mode):
+            raise IsADirectoryError(errno.EISDIR, "is a directory", str(path))
+        if not stat.S_ISREG(mode):
+            kind = next((name for test, name in _KINDS if test(mode)), "a special file")
+            raise NotARegularFile(errno.EINVAL, f"is {kind}, not a regular file", str(path))
+    except BaseException:
+        os.close(fd)
+        raise
+    with os.fdopen(fd, "rb") as f:
+        data = f.read(limit + 1)
+    if len(data) > limit:
+        raise NotARegularFile(errno.EFBIG, f"larger than {limit // 2**20} MB, the limit for "
+                                           "a spec or URDF file", str(path))
+    return data
