@@ -9,6 +9,7 @@ from __future__ import annotations
 import functools
 import os
 import sys
+import warnings
 
 import click
 
@@ -65,6 +66,8 @@ class OneLineErrors(click.Group):
 
     def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
         stops.install()
+        if not os.environ.get("EJNEA_DEBUG"):   # a result is checked, not warned about:
+            warnings.simplefilter("ignore", RuntimeWarning)   # no raw numpy warning
         try:
             rv = super().main(args=args, prog_name=prog_name, complete_var=complete_var,
                               standalone_mode=False, **extra)
