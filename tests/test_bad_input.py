@@ -376,7 +376,7 @@ FILE_CASES = [
                  id="robot-not-yaml-unclosed"),
     pytest.param("robot", _write("name: x\njoints:\n\t- type: revolute\n"), "not valid YAML at line 3",
                  id="robot-not-yaml-tab"),
-    pytest.param("robot", _write("name: x\x07\n"), "not valid YAML: special characters are not allowed",
+    pytest.param("robot", _write("name: x\x07\n"), "characters are not allowed",
                  id="robot-control-character"),
     pytest.param("traj", _write("unit: deg\n---\nunit: rad\n"), "not valid YAML",
                  id="traj-two-documents"),

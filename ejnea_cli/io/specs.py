@@ -26,8 +26,8 @@ from .inputs import read_input
 
 # ---- reading ---------------------------------------------------------------------------
 
-class _UniqueKeyLoader(yaml.SafeLoader):
-    """The safe loader, refusing a key given twice in one mapping (YAML says keys are
+class _UniqueKeyLoader(getattr(yaml, "CSafeLoader", yaml.SafeLoader)):
+    """The safe loader (libyaml's parser where PyYAML has it: ten times faster), refusing a key given twice in one mapping (YAML says keys are
     unique; PyYAML would silently keep the last).  Keys merged in by `<<` are not
     duplicates: a key written in the mapping itself overrides a merged one (the YAML
     merge-key rule, `drive: {<<: *d, stiffness: 250}`)."""
