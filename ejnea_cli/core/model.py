@@ -111,6 +111,37 @@ def inertia_problem(I, semidefinite=False):
 
 
 @dataclass(frozen=True, eq=False)
+class Limits:
+    """What each joint's link and drive may do, per joint (N,) arrays in the joint's own
+    SI units (rad, rad/s, N m; m, m/s, N if prismatic); a limit not given is infinite
+    (lower -inf, upper +inf).  Position limits are given both or neither."""
+
+    lower: np.ndarray           # q >= lower
+    upper: np.ndarray           # q <= upper
+    velocity: np.ndarray        # |q'| <= velocity (link side)
+    torque: np.ndarray          # |tau| <= torque (the motor torque tau_d)
+    drive_velocity: np.ndarray  # |theta_m'| <= drive_velocity
+    deflection: np.ndarray      # |phi| <= deflection, phi = theta_m - q
+
+    def __post_init__(self):
+        for name in self.__dataclass_fields__:
+            a = np.array(getattr(self, name), dtype=float)
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
+
+    @classmethod
+    def none(cls, N: int) -> "Limits":
+        inf = np.full(N, np.inf)
+        return cls(lower=-inf, upper=inf, velocity=inf, torque=inf, drive_velocity=inf,
+                   deflection=inf)
+
+    @property
+    def defined(self) -> bool:
+        """Whether any limit is given."""
+        return bool(np.isfinite(np.stack([getattr(self, f) for f in self.__dataclass_fields__])).any())
+
+
+@dataclass(frozen=True, eq=False)
 class Robot:
     """Constants of an elastic-joint serial robot (arrays are read-only)."""
 
@@ -130,6 +161,7 @@ class Robot:
     R_tip: np.ndarray = field(default_factory=lambda: np.eye(3))   # tip frame in joint frame N
     p_tip: np.ndarray = field(default_factory=lambda: np.zeros(3))
     source: dict = field(default_factory=dict)  # provenance (file names), not used by algorithms
+    limits: "Limits" = None  # what the joints and drives may do (default: no limits)
     model: np.ndarray = field(init=False, repr=False)  # the constants packed for kernels
 
     def __post_init__(self):
@@ -138,6 +170,8 @@ class Robot:
             object.__setattr__(self, "F", np.zeros(n))
         if self.spring is None:
             object.__setattr__(self, "spring", np.zeros((n, 0)))
+        if self.limits is None:
+            object.__setattr__(self, "limits", Limits.none(n))
         for name in ("joint_type", "R_tree", "p_tree", "mass", "com", "inertia", "B", "K", "F",
                      "spring", "gravity", "R_tip", "p_tip"):
             a = np.array(getattr(self, name), dtype=np.int64 if name == "joint_type" else float)

@@ -1,0 +1,287 @@
+"""Can the motors do it?  The check of a feedforward result against the robot's limits
+(`model.Limits`), and the shortest uniform time scaling that keeps them (`retime`).
+
+Every limit is a band per joint, centre c and half-width h, on one quantity x of the
+result: the position q in [lower, upper] (c = (lower + upper)/2, h = (upper - lower)/2),
+and |q'|, |tau|, |theta_m'|, |phi| below their limits (c = 0, h = the limit).  Its use
+at a sample is u = |x - c| / h: 1 at the limit, above 1 beyond it (for the position, the
+distance from the middle of the range as a share of half the range).  A limit holds with
+margin M when u <= 1 - M at every sample, i.e. x stays within limit x (1 - M) (the range
+shrunk about its middle).  Limits are checked at the samples only, as every result is.
+
+`LimitCheck` keeps running peaks while a result's chunks stream past, so a long run never
+needs its whole result in memory.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from .errors import SpecError
+from .model import Robot
+from .nominal import check_pair, feedforward_at, feedforward_chunks
+from .registry import CHUNK, FEEDFORWARD
+from .trajectory import Trajectory
+
+
+class Bound(NamedTuple):
+    field: str       # the Limits field(s) it comes from
+    quantity: str    # the result quantity it limits (registry.FEEDFORWARD), as reports name it
+
+
+BOUNDS = (Bound("position", "q"), Bound("velocity", "dq"), Bound("torque", "tau"),
+          Bound("drive_velocity", "dtheta_m"), Bound("deflection", "phi"))
+_UNITS = {q.name: q for q in FEEDFORWARD.quantities}
+SHOWN = 3                 # violations named in the summary line, the worst first
+
+
+def bands(robot: Robot):
+    """(centre, half-width), each (len(BOUNDS), N): every bound of every joint (an absent
+    limit has centre 0 and half-width inf)."""
+    L = robot.limits
+    with np.errstate(invalid="ignore"):
+        c_q = np.where(np.isfinite(L.lower), 0.5 * (L.lower + L.upper), 0.0)
+    h_q = 0.5 * (L.upper - L.lower)
+    zero = np.zeros(robot.N)
+    centre = np.stack([c_q, zero, zero, zero, zero])
+    half = np.stack([h_q, L.velocity, L.torque, L.drive_velocity, L.deflection])
+    return centre, half
+
+
+class Peak(NamedTuple):
+    """The largest use of one limit of one joint: where, how much, and the value there."""
+    joint: str
+    quantity: str
+    use: float          # |x - c| / h at the peak (1 = at the limit)
+    value: float        # x at the peak, SI
+    t: float            # s
+    lower: float        # the band x must stay in (after the margin)
+    upper: float
+    unit: str
+
+    def exceeded_text(self) -> str:
+        """e.g. 'j2 |tau| 180.6 N m > 176 at t = 1.23 s', 'j4 q -1.745 rad outside
+        -1.047..1.047 at t = 0 s'."""
+        if self.quantity == "q":
+            what = (f"q {self.value:.4g} {self.unit} outside "
+                    f"{self.lower:.4g}..{self.upper:.4g}")
+        else:
+            what = f"|{self.quantity}| {abs(self.value):.4g} {self.unit} > {self.upper:.4g}"
+        return f"{self.joint} {what} at t = {self.t:g} s"
+
+    def use_text(self) -> str:
+        """e.g. 'j2 tau 103.2 %'."""
+        return f"{self.joint} {self.quantity} {100 * self.use:.1f} %"
+
+
+class LimitCheck:
+    """Running peaks of every limit's use over the chunks of a result (`update` each
+    chunk, or `watch` the chunks go by).  `margin` M shrinks every limit to x (1 - M)."""
+
+    def __init__(self, robot: Robot, margin: float = 0.0):
+        self.robot, self.margin = robot, margin
+        centre, half = bands(robot)
+        self.centre, self.half = centre, half * (1.0 - margin)
+        self.defined = np.isfinite(half)                       # (B, N)
+        shape = self.defined.shape
+        self.use = np.zeros(shape)
+        self.value = np.zeros(shape)
+        self.t = np.zeros(shape)
+
+    def update(self, part):
+        """Take in one chunk: `part` has t (T,) and the quantities of BOUNDS as (T, N)."""
+        cols = np.arange(self.robot.N)
+        for b, bound in enumerate(BOUNDS):
+            if not self.defined[b].any():
+                continue
+            x = getattr(part, bound.quantity)
+            with np.errstate(invalid="ignore"):
+                u = np.abs(x - self.centre[b]) / self.half[b]   # (T, N); 0 where no limit
+            u = np.where(np.isnan(u), np.inf, u)                # a nan value exceeds
+            k = np.argmax(u, axis=0)
+            peak = u[k, cols]
+            better = peak > self.use[b]
+            self.use[b] = np.where(better, peak, self.use[b])
+            self.value[b] = np.where(better, x[k, cols], self.value[b])
+            self.t[b] = np.where(better, part.t[k], self.t[b])
+
+    def watch(self, chunks):
+        for part in chunks:
+            self.update(part)
+            yield part
+
+    @property
+    def worst_use(self) -> float:
+        """The largest use of any limit so far (0 without limits)."""
+        return float(self.use[self.defined].max()) if self.defined.any() else 0.0
+
+    def peaks(self) -> list:
+        """A Peak per defined limit, the most used first."""
+        out = []
+        for b, j in zip(*np.nonzero(self.defined)):
+            q = BOUNDS[b].quantity
+            c, h = self.centre[b, j], self.half[b, j]
+            out.append(Peak(self.robot.joint_names[j], q, float(self.use[b, j]),
+                            float(self.value[b, j]), float(self.t[b, j]), float(c - h), float(c + h),
+                            _UNITS[q].unit_of(bool(self.robot.prismatic[j]))))
+        return sorted(out, key=lambda p: -p.use)
+
+    def exceeded(self) -> list:
+        """The Peaks beyond their limits, the worst first."""
+        return [p for p in self.peaks() if not p.use <= 1.0]
+
+    @property
+    def status(self) -> str:
+        """'ok', 'exceeded', or 'none' when the robot defines no limit."""
+        if not self.defined.any():
+            return "none"
+        return "exceeded" if self.exceeded() else "ok"
+
+    def text(self) -> str:
+        """'limits ok', 'limits exceeded: <the worst few>' or 'no limits defined'."""
+        status = self.status
+        if status == "none":
+            return "no limits defined"
+        if status == "ok":
+            return "limits ok"
+        bad = self.exceeded()
+        more = f" (and {len(bad) - SHOWN} more)" if len(bad) > SHOWN else ""
+        return "limits exceeded: " + ", ".join(p.exceeded_text() for p in bad[:SHOWN]) + more
+
+
+# ---- the time scaling ------------------------------------------------------------------
+
+S_MIN, S_MAX = 0.01, 100.0     # the scalings searched
+GRID_STEP = 1.02               # ratio of neighbouring grid points (2 %)
+RESOLUTION = 1.001             # the answer is found to 0.1 %
+ROUNDING_TRIES = 20            # whole samples added when a rounded duration fails
+
+
+def time_scaled(traj: Trajectory, s: float) -> Trajectory:
+    """The motion slowed down by s (s < 1: sped up): q_s(t) = q(t / s), so every time is
+    multiplied by s and the k-th derivatives at the waypoints by s^-k; the sample time
+    is kept."""
+    k = np.arange(4)[None, :, None]
+    return Trajectory(name=traj.name, unit=traj.unit, sample_time=traj.sample_time,
+                      times=traj.times * s, knots=traj.knots * float(s) ** -k,
+                      source=dict(traj.source), tip_wrench=traj.tip_wrench)
+
+
+class _Phases:
+    """The motion at its own samples (SI, chunk by chunk), to be replayed at any
+    scaling: at scaling s the sample at t is at s t, with q^(k) multiplied by s^-k."""
+
+    CACHED = 20 * CHUNK        # samples kept in memory; longer motions are re-evaluated
+
+    def __init__(self, robot: Robot, traj: Trajectory):
+        self.robot, self.traj, self.scale = robot, traj, traj.si_scale(robot)
+        self.cache = list(self._evaluate()) if traj.num_samples <= self.CACHED else None
+
+    def _evaluate(self):
+        for start in range(0, self.traj.num_samples, CHUNK):
+            t = self.traj.sample_times(start, start + CHUNK)
+            yield t, self.traj.evaluate(t, self.scale)
+
+    def chunks(self):
+        return iter(self.cache) if self.cache is not None else self._evaluate()
+
+    def max_speed(self) -> np.ndarray:
+        """max |q'| per joint over the samples (SI)."""
+        return np.max([np.abs(qs[1]).max(axis=0) for _, qs in self.chunks()], axis=0)
+
+    def check(self, s: float, margin: float, stop_above=None) -> LimitCheck:
+        """The limits' use at scaling s; with stop_above, stops once a use exceeds it."""
+        check = LimitCheck(self.robot, margin)
+        powers = float(s) ** -np.arange(5.0)
+        for t, qs in self.chunks():
+            with np.errstate(all="ignore"):
+                part = feedforward_at(self.robot, s * t, tuple(powers[k] * qs[k] for k in range(5)),
+                                      self.traj.tip_wrench)
+            check.update(part)
+            if stop_above is not None and not check.worst_use <= stop_above:
+                break
+        return check
+
+
+@dataclass(frozen=True)
+class Retimed:
+    s: float                   # the scaling of the written motion (duration rounded up)
+    trajectory: Trajectory     # the motion scaled by s
+    check: LimitCheck          # its limits at its own samples (with the margin)
+
+    @property
+    def binding(self) -> Peak:
+        """The limit closest to its bound at s."""
+        return self.check.peaks()[0]
+
+
+def retime(robot: Robot, traj: Trajectory, margin: float = 0.0) -> Retimed:
+    """The shortest uniform time scaling s in [S_MIN, S_MAX] under which every limit holds
+    with `margin` (see the module docstring), the duration rounded up to whole samples.
+
+    Feasibility need not be monotone in s (gravity does not scale; the other torques
+    scale as s^-1..s^-4), so the search cannot bisect from the ends.  It scans a geometric
+    grid upward (ratio GRID_STEP) from the smallest s the link velocity limits allow
+    (|q'| / s must stay below them: no s under that works), takes the first feasible grid
+    point, and bisects between it and the infeasible point before it to RESOLUTION.  So
+    every grid point below the answer is infeasible, and s / RESOLUTION is; a feasible
+    window narrower than one grid step between two infeasible grid points can be missed.
+    The search replays the motion's own samples; the answer is then rounded up to whole
+    samples of the sample time and checked on the written motion's own samples (a
+    sample more at a time, if that fails).  Raises SpecError naming the limit when no s
+    works, and when the robot defines no limit."""
+    check_pair(robot, traj)
+    if not robot.limits.defined:
+        raise SpecError(robot.source.get("file", "<robot>"), None,
+                        "defines no limits: nothing to retime against")
+    if not 0.0 <= margin < 1.0:
+        raise ValueError(f"margin: must be in [0, 1), got {margin:g}")
+    phases, allowed = _Phases(robot, traj), 1.0 - margin
+
+    def feasible(s):            # the check's bands are shrunk by the margin already
+        return phases.check(s, margin, stop_above=1.0).worst_use <= 1.0
+
+    with np.errstate(divide="ignore", invalid="ignore"):
+        slowest_needed = np.max(phases.max_speed() / (robot.limits.velocity * allowed))
+    start = max(S_MIN, float(slowest_needed))     # below it a link velocity limit fails
+    count = max(0, math.ceil(math.log(S_MAX / start) / math.log(GRID_STEP))) if start <= S_MAX else -1
+    grid = [start * GRID_STEP ** i for i in range(count)] + [S_MAX] if count >= 0 else []
+    lo, hi = None, None
+    for s in grid:
+        if feasible(s):
+            hi = s
+            break
+        lo = s
+    if hi is None:
+        raise _no_scaling(robot, traj, phases.check(S_MAX, margin), margin)
+    if lo is not None:
+        while hi / lo > RESOLUTION:
+            mid = math.sqrt(lo * hi)
+            lo, hi = (lo, mid) if feasible(mid) else (mid, hi)
+    return _rounded(robot, traj, hi, margin)
+
+
+def _rounded(robot, traj, s, margin) -> Retimed:
+    """s rounded up so that the scaled span is a whole number of samples, checked on the
+    scaled motion's own samples."""
+    span, dt = traj.times[-1] - traj.times[0], traj.sample_time
+    steps = math.ceil(s * span / dt * (1 - 1e-12))
+    for n in range(max(steps, 1), max(steps, 1) + ROUNDING_TRIES):
+        scaled = time_scaled(traj, n * dt / span)
+        check = LimitCheck(robot, margin)
+        for part in feedforward_chunks(robot, scaled):
+            check.update(part)
+        if check.worst_use <= 1.0:      # the margin is in the check's bands
+            return Retimed(n * dt / span, scaled, check)
+    raise _no_scaling(robot, traj, check, margin, s)
+
+
+def _no_scaling(robot, traj, check, margin, s=S_MAX) -> SpecError:
+    worst = check.peaks()[0]
+    held = f" with margin {margin:g}" if margin else ""
+    return SpecError(traj.source.get("file", "<trajectory>"), None,
+                     f"no time scaling s in [{S_MIN:g}, {S_MAX:g}] keeps every limit{held}: "
+                     f"at s = {s:.4g}, {worst.exceeded_text()}")
