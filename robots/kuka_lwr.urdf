@@ -13,9 +13,10 @@
      Rz(theta) Tz(d) = Tz(d) Rz(theta), and the motion Rz(q) commutes with both, so the chain
      lwr_base -> lwr_link7 is the DH chain; lwr_base is DH frame 0, lwr_link7 DH frame 7.
      Drive inertias and stiffnesses are in robots/kuka_lwr_urdf.yaml (a URDF has none).
-     Limits: +-170 / +-120 deg as in trajectories/lwr_rest_to_rest.yaml; effort (N m) and
-     velocity (rad/s), which the URDF format requires, are placeholders of the LWR 4+'s
-     order of magnitude, not data.  ejnea uses no limits. -->
+     Limits (<limit>): the same as robots/kuka_lwr.yaml, where their source is given (the
+     KUKA LWR 4+'s published ranges +-170 / +-120 deg, joint speeds 110, 110, 128, 128,
+     204, 184, 184 deg/s and torques 176, 176, 100, 100, 100, 38, 38 N m; the seed gives
+     none), written in rad and rad/s as d*pi/180 evaluates. -->
 <robot name="kuka-lwr">
   <link name="lwr_base"/>
   <joint name="j1" type="revolute">
@@ -23,7 +24,7 @@
     <child link="lwr_j1"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-2.9670597283903604" upper="2.9670597283903604" effort="176" velocity="1.92"/>
+    <limit lower="-2.9670597283903604" upper="2.9670597283903604" effort="176" velocity="1.9198621771937625"/>
   </joint>
   <link name="lwr_j1"/>
   <joint name="dh1" type="fixed">
@@ -43,7 +44,7 @@
     <child link="lwr_j2"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-2.0943951023931953" upper="2.0943951023931953" effort="176" velocity="1.92"/>
+    <limit lower="-2.0943951023931953" upper="2.0943951023931953" effort="176" velocity="1.9198621771937625"/>
   </joint>
   <link name="lwr_j2"/>
   <joint name="dh2" type="fixed">
@@ -63,7 +64,7 @@
     <child link="lwr_j3"/>
     <origin xyz="0 0 0.4" rpy="0 0 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-2.9670597283903604" upper="2.9670597283903604" effort="100" velocity="2.23"/>
+    <limit lower="-2.9670597283903604" upper="2.9670597283903604" effort="100" velocity="2.234021442552742"/>
   </joint>
   <link name="lwr_j3"/>
   <joint name="dh3" type="fixed">
@@ -83,7 +84,7 @@
     <child link="lwr_j4"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-2.0943951023931953" upper="2.0943951023931953" effort="100" velocity="2.23"/>
+    <limit lower="-2.0943951023931953" upper="2.0943951023931953" effort="100" velocity="2.234021442552742"/>
   </joint>
   <link name="lwr_j4"/>
   <joint name="dh4" type="fixed">
@@ -103,7 +104,7 @@
     <child link="lwr_j5"/>
     <origin xyz="0 0 0.39" rpy="0 0 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-2.9670597283903604" upper="2.9670597283903604" effort="100" velocity="3.56"/>
+    <limit lower="-2.9670597283903604" upper="2.9670597283903604" effort="100" velocity="3.560471674068432"/>
   </joint>
   <link name="lwr_j5"/>
   <joint name="dh5" type="fixed">
@@ -123,7 +124,7 @@
     <child link="lwr_j6"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-2.0943951023931953" upper="2.0943951023931953" effort="38" velocity="3.21"/>
+    <limit lower="-2.0943951023931953" upper="2.0943951023931953" effort="38" velocity="3.211405823669566"/>
   </joint>
   <link name="lwr_j6"/>
   <joint name="dh6" type="fixed">
@@ -143,7 +144,7 @@
     <child link="lwr_j7"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-2.9670597283903604" upper="2.9670597283903604" effort="38" velocity="3.21"/>
+    <limit lower="-2.9670597283903604" upper="2.9670597283903604" effort="38" velocity="3.211405823669566"/>
   </joint>
   <link name="lwr_j7"/>
   <joint name="dh7" type="fixed">

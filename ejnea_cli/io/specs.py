@@ -10,15 +10,17 @@ import difflib
 import math
 import operator
 import os
+import re
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import yaml
 
 from ..core.control import Gains
 from ..core.errors import SpecError
-from ..core.model import (DEFAULT_GRAVITY, PRISMATIC, REVOLUTE, Robot, from_dh, inertia_problem,
-                          with_payload)
+from ..core.model import (DEFAULT_GRAVITY, PRISMATIC, REVOLUTE, Limits, Robot, from_dh,
+                          inertia_problem, with_payload)
 from ..core.trajectory import Trajectory
 from . import urdf as urdf_mod
 
@@ -214,10 +216,19 @@ def parse_number(raw, node, key):
 # ---- robot -----------------------------------------------------------------------------
 
 ROBOT_FIELDS = ("name", "gravity", "joints", "payload")
-JOINT_FIELDS = ("name", "type", "dh", "link", "drive")
+JOINT_FIELDS = ("name", "type", "dh", "link", "drive", "limits")
 DH_FIELDS = ("alpha", "a", "d", "theta")
 LINK_FIELDS = ("mass", "com", "inertia")
-DRIVE_FIELDS = ("inertia", "stiffness", "viscous_friction")
+DRIVE_FIELDS = ("inertia", "stiffness", "viscous_friction", "limits")
+# `limits` fields -> the Limits field each gives (position gives lower and upper): the
+# link side under a DH joint, the drive under its drive, and both under a URDF spec's
+# `drives` entries (where `velocity` is the link's, as a URDF <limit velocity> is)
+JOINT_LIMIT_FIELDS = {"position": "position", "velocity": "velocity"}
+DRIVE_LIMIT_FIELDS = {"torque": "torque", "velocity": "drive_velocity",
+                      "deflection": "deflection"}
+URDF_LIMIT_FIELDS = {"position": "position", "velocity": "velocity", "torque": "torque",
+                     "drive_velocity": "drive_velocity", "deflection": "deflection"}
+_UNIT_WORDS = re.compile(r"[\d.)]\s*(rad|deg|degrees?|m|mm|cm|n|nm|n\s*m)(/s(\^?2)?)?$", re.I)
 JOINT_TYPES = {"revolute": REVOLUTE, "prismatic": PRISMATIC}
 
 
@@ -294,7 +305,69 @@ def stiffness(node: Node, key="stiffness"):
     return coeffs[0], tuple(coeffs[1:])
 
 
-def drive(node: Node, required=("inertia", "stiffness")) -> dict:
+class Given(NamedTuple):
+    """A limit as a spec gives it: its value ((lower, upper) for a position), its field
+    path, and whether it was written with pi (an angle: wrong on a prismatic joint)."""
+    value: object
+    field: str
+    with_pi: bool
+
+
+def limits(node: Node, fields: dict) -> dict:
+    """{Limits field: Given} from a `limits` mapping whose allowed fields are `fields`
+    (spec field -> Limits field).  Each limit is > 0; a position is [lower, upper] with
+    lower < upper; numbers carry no unit (the joint's own SI units)."""
+    node.check_keys(tuple(fields))
+    out = {}
+    for key, target in fields.items():
+        if key not in node.data:
+            continue
+        raw = node.data[key]
+        if key == "position":
+            if not isinstance(raw, list) or len(raw) != 2:
+                raise node.error(key, f"expected 2 numbers [lower, upper], got {_kind(raw)}"
+                                 + (f" of {len(raw)}" if isinstance(raw, list) else ""))
+            pos = Node(raw, node.source, node.sub(key))
+            lower, upper = (_limit_number(pos, i, positive=False) for i in range(2))
+            if not lower < upper:
+                raise node.error(key, f"lower {lower:g} must be below upper {upper:g}")
+            value = (lower, upper)
+        else:
+            raw = [raw]
+            value = _limit_number(node, key, positive=True)
+        with_pi = any(isinstance(x, str) and "pi" in x.lower() for x in raw)
+        out[target] = Given(value, node.sub(key), with_pi)
+    return out
+
+
+def _limit_number(node: Node, key, positive):
+    raw = node.data[key]
+    if isinstance(raw, str) and _UNIT_WORDS.search(raw.strip()):
+        raise node.error(key, f"no units: {raw!r}; give the number in the joint's own SI "
+                              "units (rad, rad/s, N m; m, m/s, N if prismatic)")
+    return node.number(key, positive=positive)
+
+
+def limit_arrays(given: list, types, source) -> Limits:
+    """Limits from one {Limits field: Given} per joint (joint types: a limit written with
+    pi on a prismatic joint is an angle where metres are meant: refused)."""
+    N = len(given)
+    arrays = {f: np.full(N, np.inf) for f in Limits.__dataclass_fields__}
+    arrays["lower"] = -arrays["lower"]
+    for i, entries in enumerate(given):
+        for target, g in entries.items():
+            if g.with_pi and types[i] == PRISMATIC:
+                raise SpecError(source, g.field, "written with pi on a prismatic joint: its "
+                                                 "limits are in m, m/s, N (the joint's own "
+                                                 "units; there is no unit field)")
+            if target == "position":
+                arrays["lower"][i], arrays["upper"][i] = g.value
+            else:
+                arrays[target][i] = g.value
+    return Limits(**arrays)
+
+
+def drive(node: Node, required=("inertia", "stiffness"), limit_fields=DRIVE_LIMIT_FIELDS) -> dict:
     """The fields of a drive entry that are present: inertia B, stiffness (k1, ks),
     viscous_friction F."""
     node.check_keys(DRIVE_FIELDS, required=required)
@@ -305,6 +378,8 @@ def drive(node: Node, required=("inertia", "stiffness")) -> dict:
         out["stiffness"] = stiffness(node)
     if "viscous_friction" in node.data:
         out["viscous_friction"] = node.number("viscous_friction", nonneg=True)
+    if "limits" in node.data:
+        out["limits"] = limits(node.child("limits"), limit_fields)
     return out
 
 
@@ -339,7 +414,7 @@ def robot_from_mapping(data, source, base_dir=None) -> Robot:
     gravity = top.vector("gravity", 3) if "gravity" in data else np.array(DEFAULT_GRAVITY)
     joints = top.list("joints")
     cols = {k: [] for k in ("names", "types", "alpha", "a", "d", "theta", "mass", "com",
-                            "inertia", "drives")}
+                            "inertia", "drives", "limits")}
     for i, j in enumerate(joints):
         j.check_keys(JOINT_FIELDS, required=("type", "dh", "link", "drive"))
         jname = j.string("name") if "name" in j.data else f"j{i + 1}"
@@ -360,11 +435,14 @@ def robot_from_mapping(data, source, base_dir=None) -> Robot:
         cols["com"].append(link.vector("com", 3))
         cols["inertia"].append(inertia_matrix(link, "inertia"))
         cols["drives"].append(drive(j.child("drive")))
+        own = limits(j.child("limits"), JOINT_LIMIT_FIELDS) if "limits" in j.data else {}
+        cols["limits"].append({**own, **cols["drives"][-1].get("limits", {})})
     d = drive_arrays(cols["drives"])
     robot = from_dh(name, cols["names"], cols["types"], cols["alpha"], cols["a"], cols["d"],
                     cols["theta"], cols["mass"], cols["com"], cols["inertia"], d["B"],
                     d["K"], gravity)
-    robot = robot.replace(F=d["F"], spring=d["spring"], source={"file": source})
+    robot = robot.replace(F=d["F"], spring=d["spring"], source={"file": source},
+                          limits=limit_arrays(cols["limits"], cols["types"], source))
     return payload(top, robot)
 
 
@@ -407,11 +485,28 @@ def urdf_robot_from_mapping(data, source, base_dir=None) -> Robot:
         chain = model.chain(base_link, tip_link)
     except urdf_mod.ChainError as e:
         raise top.error(e.field, e.message) from None
-    d = drive_arrays(_chain_drives(top, entries, chain, model))
+    drives = _chain_drives(top, entries, chain, model)
+    d = drive_arrays(drives)
     if name is None:
         name = model.name if model.name and model.name.isprintable() else Path(source).stem
     robot = chain.robot(name, d["B"], d["K"], gravity, source={"file": source, "urdf": shown})
-    return payload(top, robot.replace(F=d["F"], spring=d["spring"]))
+    given = [{**_urdf_limits(chain, i), **entries.get(DEFAULT_DRIVE, {}).get("limits", {}),
+              **entries.get(jname, {}).get("limits", {})}
+             for i, jname in enumerate(chain.joint_names)]
+    return payload(top, robot.replace(F=d["F"], spring=d["spring"],
+                                      limits=limit_arrays(given, chain.joint_type, source)))
+
+
+def _urdf_limits(chain, i) -> dict:
+    """{Limits field: Given} of chain joint i's URDF <limit> (what it defines)."""
+    lim, out = chain.limits, {}
+    where = f"{chain.urdf}: joint[{chain.joint_names[i]}].limit"
+    if np.isfinite(lim["lower"][i]):
+        out["position"] = Given((lim["lower"][i], lim["upper"][i]), where, False)
+    for urdf_name, target in (("velocity", "velocity"), ("effort", "torque")):
+        if np.isfinite(lim[urdf_name][i]):
+            out[target] = Given(lim[urdf_name][i], where, False)
+    return out
 
 
 def _drive_entries(top: Node) -> dict:
@@ -426,7 +521,7 @@ def _drive_entries(top: Node) -> dict:
     for key in drives.data:
         if not isinstance(key, str):
             raise drives.error(str(key), f"expected a joint name, got {_kind(key)}")
-        entries[key] = drive(drives.child(key), required=())
+        entries[key] = drive(drives.child(key), required=(), limit_fields=URDF_LIMIT_FIELDS)
     return entries
 
 

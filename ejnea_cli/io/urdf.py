@@ -11,8 +11,8 @@ urdfpy: the dynamics need only <link>/<inertial> and <joint> (type, parent, chil
 origin, axis, mimic), a few dozen lines; a URDF library would add a dependency tree
 (yourdfpy pulls in trimesh and lxml and resolves mesh paths) for nothing the model
 uses, and this way every problem is reported in the project's own one-line form.
-Meshes, <visual>, <collision>, <limit>, <dynamics>, <transmission>, <gazebo> are
-ignored; nothing is fetched (ElementTree resolves no external entity, and the expat
+<limit> gives each chain joint's limits (see below); meshes, <visual>, <collision>,
+<dynamics>, <transmission>, <gazebo> are ignored; nothing is fetched (ElementTree resolves no external entity, and the expat
 it uses refuses entity-expansion bombs), so there is no network access at run time.
 
 From URDF to the model (see `model.py`)
@@ -30,7 +30,17 @@ L_i = J_i M_z(q_i) R_a,i^T, and
 
 where (R, p) is joint i's origin in L_{i-1} (through any fixed joints in between;
 L_0 = base_link, R_a,0 = I), (c, I) is body i's CoM and central inertia in L_i and
-(R_t, p_t) is tip_link in L_N.  continuous is revolute; URDF limits play no part.
+(R_t, p_t) is tip_link in L_N.  continuous is revolute.
+
+Limits
+------
+A chain joint's <limit lower upper velocity effort> gives its position range, its link
+velocity limit |q'| and its drive's torque limit |tau| (`Limits`), in the joint's SI
+units as URDF writes them.  A continuous joint has no position range (lower and upper
+are ignored); lower = upper (URDF's default is 0 for both) means no range either, and
+velocity or effort 0 (what exporters write when they do not know) or absent means no
+limit.  Negative values, lower > upper and text that is no number are errors naming
+the element (`joint[j1].limit.effort`).  No <limit> element: no limits.
 
 Which links make up body i
 --------------------------
@@ -71,6 +81,7 @@ from ..core.model import (PRISMATIC, REVOLUTE, Robot, axis_rotation, inertia_pro
 MOVING = {"revolute": REVOLUTE, "continuous": REVOLUTE, "prismatic": PRISMATIC}
 JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
 INERTIA_ATTRS = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+LIMIT_ATTRS = ("lower", "upper", "velocity", "effort")
 
 
 class ChainError(ValueError):
@@ -294,6 +305,11 @@ class Urdf:
             raise ChainError("tip_link", f"no revolute, continuous or prismatic joint between "
                                          f"base_link {base_link!r} and {tip_link!r}")
         N = len(moving)
+        limits = {k: np.full(N, np.inf) for k in LIMIT_ATTRS}
+        limits["lower"] = -limits["lower"]
+        for i, j in enumerate(moving):
+            for k, v in self._limit(j).items():
+                limits[k][i] = v
         R_tree, p_tree = np.zeros((N, 3, 3)), np.zeros((N, 3))
         mass, com, inertia = np.zeros(N), np.zeros((N, 3)), np.zeros((N, 3, 3))
         bodies, ignored = [], []
@@ -329,7 +345,26 @@ class Urdf:
                      joint_type=np.array([MOVING[j.type] for j in moving]),
                      R_tree=R_tree, p_tree=p_tree, mass=mass, com=com, inertia=inertia,
                      R_tip=Ra_prev.T @ Rt, p_tip=Ra_prev.T @ pt, bodies=tuple(bodies),
-                     ignored=tuple(ignored))
+                     ignored=tuple(ignored), limits=limits)
+
+    def _limit(self, j: _Joint) -> dict:
+        """The limits a joint's <limit> defines: {lower, upper, velocity, effort} (see the
+        module docstring), those it leaves open left out."""
+        el = j.el.find("limit")
+        if el is None:
+            return {}
+        field = f"joint[{_shown(j.name)}].limit"
+        v = {k: self._floats(el, k, 1, f"{field}.{k}", (0.0,))[0] for k in LIMIT_ATTRS}
+        for k in ("velocity", "effort"):
+            if v[k] < 0:
+                raise SpecError(self.path, f"{field}.{k}", f"must be >= 0, got {v[k]:g}")
+        if v["lower"] > v["upper"]:
+            raise SpecError(self.path, f"{field}.lower", f"{v['lower']:g} is above upper "
+                                                         f"{v['upper']:g}")
+        out = {k: v[k] for k in ("velocity", "effort") if v[k] > 0}
+        if j.type != "continuous" and v["lower"] < v["upper"]:
+            out.update(lower=v["lower"], upper=v["upper"])
+        return out
 
     def _merge(self, poses, joint):
         """Mass, CoM and central inertia of rigidly joined links, in the first one's frame."""
@@ -373,6 +408,7 @@ class Chain:
     p_tip: np.ndarray
     bodies: tuple    # per joint, the URDF links merged into its body
     ignored: tuple   # moving joints off the chain (with their subtrees) left out
+    limits: dict     # LIMIT_ATTRS -> (N,) per joint (+-inf: none), see `Urdf._limit`
 
     def robot(self, name, B, K, gravity, source=None) -> Robot:
         return Robot(name=name, joint_names=self.joint_names, joint_type=self.joint_type,
