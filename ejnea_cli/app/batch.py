@@ -34,7 +34,7 @@ from .pipeline import Stopped, feedforward_to_file
 MANIFEST_FIELDS = ("output_dir", "format", "profile", "jobs")
 JOB_FIELDS = ("robot", "trajectory")
 SUMMARY_COLUMNS = ("job", "robot", "trajectory", "status", "error", "samples",
-                   "max_phi_deg", "peak_tau", "max_diff_pct", "output")
+                   "max_phi_deg", "peak_tau", "max_diff_pct", "output", "limits", "worst_limit")
 
 
 @dataclass(frozen=True)
@@ -62,6 +62,8 @@ class JobResult:
     peak_tau: float | str = ""
     max_diff_pct: float | str = ""
     output: str = ""                # the file written (empty when the job failed)
+    limits: str = ""                # ok | exceeded | none (the robot defines no limit)
+    worst_limit: str = ""           # the most used limit, e.g. 'j2 tau 103.2 %'
 
 
 @dataclass
@@ -234,6 +236,8 @@ def run_job(job: Job) -> JobResult:
         res.max_phi_deg = _sig(s.max_phi_deg)
         res.peak_tau = _sig(float(s.peak_tau.max()))
         res.max_diff_pct = _sig(s.diff_percent)
+        res.limits = s.limits.status
+        res.worst_limit = s.limits.peaks()[0].use_text() if res.limits != "none" else ""
         return res
     if job.entry:
         res.error = f"{job.entry}: {res.error}"
@@ -457,10 +461,12 @@ def summary_table(results) -> str:
     def num(x, spec):
         return format(x, spec) if isinstance(x, (int, float)) else str(x)
 
-    rows = [("job", "status", "samples", "max|phi| deg", "peak|tau|", "max diff %")]
+    rows = [("job", "status", "samples", "max|phi| deg", "peak|tau|", "max diff %", "limits",
+             "worst limit")]
     for r in results:
         rows.append((r.job, r.status, str(r.samples), num(r.max_phi_deg, ".3f"),
-                     num(r.peak_tau, ".4g"), num(r.max_diff_pct, ".3f")))
+                     num(r.peak_tau, ".4g"), num(r.max_diff_pct, ".3f"), r.limits,
+                     r.worst_limit))
     widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
     lines = ["  ".join(c.ljust(w) for c, w in zip(row, widths)).rstrip() for row in rows]
     return "\n".join(lines)

@@ -97,11 +97,16 @@ def main():
 @click.option("--plot", "plot_to", metavar="DIR|FILE.pdf",
               help="Also draw the seed's Figs. 1-5 of the result: PNG files in DIR, or the "
                    "pages of one FILE.pdf.")
+@click.option("--check-limits", is_flag=True,
+              help="Exit with status 3 when a limit of the robot is exceeded (the result is "
+                   "still written).")
 @reports_errors
-def feedforward(robot, trajectory, output, fmt, profile, plot_to):
+def feedforward(robot, trajectory, output, fmt, profile, plot_to, check_limits):
     """Nominal motor torque tau_d, motor positions, deflections and the rigid-vs-elastic
-    torque difference of ROBOT along TRAJECTORY (both YAML specs)."""
-    _commands().feedforward(robot, trajectory, output, fmt, profile, plot_to)
+    torque difference of ROBOT along TRAJECTORY (both YAML specs); the summary line ends
+    with the robot's limits: 'limits ok', 'limits exceeded: ...' (the worst few) or 'no
+    limits defined'."""
+    _commands().feedforward(robot, trajectory, output, fmt, profile, plot_to, check_limits)
 
 
 @main.command()
@@ -133,10 +138,28 @@ def plot(result, output, fmt, which, robot):
 
 @main.command()
 @click.argument("files", nargs=-1, required=True)
+@click.option("--check-limits", is_flag=True,
+              help="With ROBOT TRAJ: exit with status 3 when a limit is exceeded.")
 @reports_errors
-def validate(files):
-    """Check robot and trajectory specs; print a one-line summary of each."""
-    _commands().validate(files)
+def validate(files, check_limits):
+    """Check robot and trajectory specs; print a one-line summary of each.  Given ROBOT
+    TRAJ, also check the pair: joint counts, and the robot's limits along the motion."""
+    _commands().validate(files, check_limits)
+
+
+@main.command()
+@click.argument("robot")
+@click.argument("trajectory")
+@click.option("-o", "--output", required=True, metavar="OUT.yaml",
+              help="The retimed trajectory spec (the same form as TRAJECTORY).")
+@click.option("--margin", type=float, default=0.0, show_default=True, metavar="M",
+              help="Keep every limit with margin M in [0, 1): within limit x (1 - M).")
+@reports_errors
+def retime(robot, trajectory, output, margin):
+    """The shortest uniform time scaling s of TRAJECTORY (every time x s, derivatives x
+    s^-k) under which ROBOT keeps every limit; prints s, the new duration and the limit
+    that binds.  The sample time is kept and the duration rounded up to whole samples."""
+    _commands().retime(robot, trajectory, output, margin)
 
 
 @main.command()

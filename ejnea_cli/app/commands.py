@@ -11,19 +11,24 @@ import numpy as np
 
 from ..core.control import Gains, run
 from ..core.cores import CORES
+from ..core import limits as limits_mod
 from ..core.errors import OutputError, SpecError
 from ..core.model import Robot
-from ..core.nominal import check_pair
+from ..core.nominal import check_pair, feedforward_chunks
 from ..core.registry import POLES, TRACK
-from ..io.results import output_format, output_target
-from ..io.specs import load_any, load_gains, load_robot, load_trajectory
+from ..io.results import atomic_file, output_format, output_target, refuse_inputs
+from ..io.specs import (dump_spec, load_any, load_gains, load_robot, load_trajectory,
+                        read_yaml, retimed_spec, trajectory_from_mapping)
 from .batch import (Interrupted, job_format, load_manifest, plan, run_batch, summary_table,
                     write_summary)
 from .pipeline import feedforward_to_file, write_result
 from .report import fail as _fail
 
 
-def feedforward(robot, trajectory, output, fmt, profile, plot_to):
+LIMITS_EXCEEDED = 3      # the exit status of --check-limits when a limit is exceeded
+
+
+def feedforward(robot, trajectory, output, fmt, profile, plot_to, check_limits=False):
     target = output_target(output, fmt, profile)
     rob, traj = load_robot(robot), load_trajectory(trajectory)
     summary = feedforward_to_file(rob, traj, output, target.fmt, (robot, trajectory), plot_to,
@@ -31,6 +36,34 @@ def feedforward(robot, trajectory, output, fmt, profile, plot_to):
     click.echo(f"wrote {output}: {summary.line()}")
     if plot_to:
         click.echo(_wrote_figures(summary.figures, plot_to))
+    if check_limits and summary.limits.status == "exceeded":
+        sys.exit(LIMITS_EXCEEDED)
+
+
+def retime(robot, trajectory, output, margin):
+    """The shortest uniform time scaling that keeps every limit (core.limits.retime),
+    written as the trajectory's own spec form."""
+    if not 0.0 <= margin < 1.0:
+        raise click.BadParameter(f"must be in [0, 1), got {margin:g}", param_hint="--margin")
+    rob = load_robot(robot)
+    data, source, _ = read_yaml(trajectory, "trajectory")
+    traj = trajectory_from_mapping(data, source)
+    refuse_inputs(output, [robot, trajectory, rob.source.get("urdf")])
+    res = limits_mod.retime(rob, traj, margin)
+    spec = retimed_spec(data, res.trajectory, source)      # before anything is written
+    span = traj.times[-1] - traj.times[0]
+    held = f" with margin {margin:g}" if margin else ""
+    header = (f"{os.path.basename(trajectory)} retimed by ejnea {__version__()} for robot "
+              f"'{rob.name}'{held}: every time x {res.s:.6g}")
+    with atomic_file(output) as f:
+        f.write(dump_spec(spec, header).encode("utf-8"))
+    click.echo(f"wrote {output}: s = {res.s:.4g}, duration {span * res.s:.6g} s (was "
+               f"{span:g} s); binding: {res.binding.binding_text()}")
+
+
+def __version__():
+    from ..core.registry import VERSION
+    return VERSION
 
 
 def plot(result, output, fmt, which, robot):
@@ -51,11 +84,15 @@ def _wrote_figures(paths, output) -> str:
     return f"wrote {len(paths)} figures to {output}: " + ", ".join(p.name for p in paths)
 
 
-def validate(files):
-    failed = 0
+def validate(files, check_limits=False):
+    """Each file's one-line summary; given ROBOT TRAJ, also the pair's (joint count, and
+    the limits along the motion when the robot defines any)."""
+    failed, loaded = 0, []
     for path in files:
         try:
-            click.echo(describe(load_any(path), path))
+            spec = load_any(path)
+            loaded.append(spec)
+            click.echo(describe(spec, path))
         except SpecError as e:
             click.echo(f"error: {e}", err=True)
             failed += 1
@@ -64,8 +101,30 @@ def validate(files):
         except Exception as e:  # a bug: one line for this file, then the others
             click.echo(f"error: {path}: internal error: {type(e).__name__}: {e}", err=True)
             failed += 1
+    exceeded = False
+    if not failed and len(files) == 2 and isinstance(loaded[0], Robot) and \
+            not isinstance(loaded[1], Robot):
+        try:
+            line, exceeded = describe_pair(*loaded)
+            click.echo(f"{files[0]} + {files[1]}: ok: {line}")
+        except SpecError as e:
+            click.echo(f"error: {e}", err=True)
+            failed += 1
     if failed:
         sys.exit(1)
+    if check_limits and exceeded:
+        sys.exit(LIMITS_EXCEEDED)
+
+
+def describe_pair(robot, traj):
+    """(the pair's summary, whether a limit is exceeded): the joint counts agree, and the
+    limits along the motion (its feedforward computed, nothing written)."""
+    check_pair(robot, traj)
+    check = limits_mod.LimitCheck(robot)
+    if robot.limits.defined:
+        for part in feedforward_chunks(robot, traj):
+            check.update(part)
+    return f"{robot.N} joints each; {check.text()}", check.status == "exceeded"
 
 
 def describe(spec, path) -> str:

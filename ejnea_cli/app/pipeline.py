@@ -14,6 +14,7 @@ from contextlib import closing, contextmanager
 import numpy as np
 
 from ..core.cores import cores, set_cores
+from ..core.limits import LimitCheck
 from ..core.model import Robot
 from ..core.nominal import check_pair, feedforward_chunks
 from ..core.registry import CHUNK, FEEDFORWARD
@@ -252,7 +253,8 @@ def written_behind(f):
 
 class Summary:
     """Running figures of a result, gathered while its chunks stream past: per joint the
-    largest |phi|, the peak |tau| and the largest |tau - tau_rigid|."""
+    largest |phi|, the peak |tau| and the largest |tau - tau_rigid|; and the robot's
+    limits checked at every sample (`limits`, a LimitCheck)."""
 
     def __init__(self, robot: Robot):
         self.robot = robot
@@ -260,10 +262,12 @@ class Summary:
         self.max_phi = np.zeros(robot.N)
         self.peak_tau = np.zeros(robot.N)
         self.max_diff = np.zeros(robot.N)
+        self.limits = LimitCheck(robot)
 
     def watch(self, chunks):
         for part in chunks:
             self.samples += len(part.t)
+            self.limits.update(part)
             self.max_phi = np.maximum(self.max_phi, np.abs(part.phi).max(axis=0))
             self.peak_tau = np.maximum(self.peak_tau, np.abs(part.tau).max(axis=0))
             self.max_diff = np.maximum(self.max_diff, np.abs(part.tau_diff).max(axis=0))
@@ -288,4 +292,5 @@ class Summary:
             phi += (", " if phi else "") + f"{1e3 * self.max_phi[pr].max():.3g} mm (prismatic)"
         return (f"{self.samples} samples, {self.robot.N} joints; largest |phi| {phi}, "
                 f"peak |tau| {self.peak_tau.max():.4g}, "
-                f"largest |tau - tau_rigid| {self.diff_percent:.3g} % of peak |tau|")
+                f"largest |tau - tau_rigid| {self.diff_percent:.3g} % of peak |tau|; "
+                f"{self.limits.text()}")

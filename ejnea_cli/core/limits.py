@@ -72,6 +72,14 @@ class Peak(NamedTuple):
             what = f"|{self.quantity}| {abs(self.value):.4g} {self.unit} > {self.upper:.4g}"
         return f"{self.joint} {what} at t = {self.t:g} s"
 
+    def binding_text(self) -> str:
+        """e.g. 'j1 dq at 99.9 % of its limit (1.918 rad/s of 1.92 at t = 1.99 s)'."""
+        if self.quantity == "q":
+            return (f"{self.joint} q at {100 * self.use:.1f} % of its half-range ({self.value:.4g} "
+                    f"{self.unit} in {self.lower:.4g}..{self.upper:.4g} at t = {self.t:g} s)")
+        return (f"{self.joint} {self.quantity} at {100 * self.use:.1f} % of its limit "
+                f"({abs(self.value):.4g} {self.unit} of {self.upper:.4g} at t = {self.t:g} s)")
+
     def use_text(self) -> str:
         """e.g. 'j2 tau 103.2 %'."""
         return f"{self.joint} {self.quantity} {100 * self.use:.1f} %"

@@ -70,6 +70,10 @@ def read_yaml(path_or_mapping, kind):
         raise SpecError(path, None, "not a text (UTF-8) file") from None
     except ValueError as e:  # e.g. an embedded NUL in the path
         raise SpecError(repr(str(path)), None, f"cannot read: {e}") from None
+    if text.lstrip().startswith("<") and "<robot" in text:
+        what = "spec" if kind == "spec" else f"{kind} spec"
+        raise SpecError(path, None, f"is a URDF file, not a YAML {what} (a robot spec names "
+                                    "it: urdf: FILE, base_link, tip_link, drives)")
     try:
         data = yaml.load(text, Loader=_UniqueKeyLoader)
     except yaml.YAMLError as e:
@@ -409,6 +413,7 @@ def robot_from_mapping(data, source, base_dir=None) -> Robot:
             "joints" not in data and any(k in data for k in URDF_ONLY_FIELDS))):
         return urdf_robot_from_mapping(data, source, base_dir)
     top = Node(data, source)
+    _not_the_other_kind(top, ROBOT_FIELDS, TRAJECTORY_MARKS, "a trajectory", "robot")
     top.check_keys(ROBOT_FIELDS, required=("joints",))
     name = top.string("name") if "name" in data else Path(source).stem
     gravity = top.vector("gravity", 3) if "gravity" in data else np.array(DEFAULT_GRAVITY)
@@ -590,6 +595,7 @@ def trajectory_from_mapping(data, source) -> Trajectory:
     if waypoint_form and any(k in data for k in ("start", "goal", "duration")):
         bad = next(k for k in ("start", "goal", "duration") if k in data)
         raise top.error(bad, "not allowed beside 'waypoints' (use one form: rest-to-rest or waypoints)")
+    _not_the_other_kind(top, allowed, ROBOT_MARKS, "a robot", "trajectory")
     top.check_keys(allowed, required)
     name = top.string("name") if "name" in data else Path(source).stem
     unit = data.get("unit", "rad")
@@ -653,15 +659,69 @@ def load_trajectory(path_or_mapping) -> Trajectory:
     return trajectory_from_mapping(data, source)
 
 
+ROBOT_MARKS = ("joints",) + URDF_ONLY_FIELDS
+TRAJECTORY_MARKS = ("waypoints", "start", "goal", "duration", "sample_time")
+
+
+def _not_the_other_kind(top: Node, allowed, marks, other, kind):
+    """A spec of the other kind (it has one of `marks`) given as a `kind` spec: say so,
+    at its first field that a `kind` spec does not have."""
+    if isinstance(top.data, dict) and any(k in top.data for k in marks):
+        extra = next((k for k in top.data if k not in allowed), None)
+        if extra is not None:
+            mark = next(k for k in top.data if k in marks)
+            raise top.error(str(extra), f"unknown field: this is {other} spec (it has "
+                                        f"'{mark}'), not a {kind} spec")
+
+
 def load_any(path):
     """A robot or a trajectory, told apart by their fields (for `ejnea validate`)."""
     data, source, base = read_yaml(path, "spec")
-    if "joints" in data or any(k in data for k in URDF_ONLY_FIELDS):
+    if any(k in data for k in ROBOT_MARKS):
         return robot_from_mapping(data, source, base)
     if any(k in data for k in ("waypoints", "start", "goal", "duration")):
         return trajectory_from_mapping(data, source)
     raise SpecError(source, None, "neither a robot spec (needs 'joints') nor a trajectory spec "
                                   "(needs 'start'/'goal' or 'waypoints')")
+
+
+def retimed_spec(data, scaled: Trajectory, source) -> dict:
+    """The trajectory spec `data` (the mapping a trajectory was loaded from) rewritten for
+    `scaled`, that motion with its times scaled (`limits.time_scaled`): rest-to-rest gets
+    the new duration; waypoints their new times and derivatives (those written; the
+    others stay 0).  Everything else stays as written."""
+    out = dict(data)
+    if "waypoints" in data:
+        out["waypoints"] = []
+        for i, w in enumerate(data["waypoints"]):
+            w = dict(w, time=_short(scaled.times[i]))
+            for k, key in enumerate(("velocity", "acceleration", "jerk"), start=1):
+                if key in w:
+                    w[key] = [float(x) for x in scaled.knots[i, k]]
+            out["waypoints"].append(w)
+    elif "duration" in data:
+        out["duration"] = _short(scaled.times[-1] - scaled.times[0])
+    else:          # a trajectory form without a writer here (e.g. sampled motions)
+        raise SpecError(source, None, "retime writes rest-to-rest and waypoints specs only")
+    return out
+
+
+def _short(t) -> float:
+    """A time as 12 significant digits (3.98, not 3.9800000000000004)."""
+    return float(f"{float(t):.12g}")
+
+
+class _PlainDumper(yaml.SafeDumper):
+    def ignore_aliases(self, data):
+        return True
+
+
+def dump_spec(data, header="") -> str:
+    """YAML text of a spec: `header` as comment lines, then the fields in their order,
+    innermost lists and mappings in flow style."""
+    comment = "".join(f"# {line}\n" for line in header.splitlines())
+    return comment + yaml.dump(data, Dumper=_PlainDumper, sort_keys=False,
+                               default_flow_style=None, allow_unicode=True)
 
 
 # ---- controller gains --------------------------------------------------------------------
