@@ -37,8 +37,9 @@ def run(*args):
 
 
 def joint_lines(fig):
-    """The joint curves of a figure, in joint order (left axis first, then right)."""
-    return [line for ax in fig.axes for line in ax.get_lines()]
+    """The joint curves of a figure, in joint order (left axis first, then right); the
+    dashed lines at the limits (gid 'limit') are not joint curves."""
+    return [line for ax in fig.axes for line in ax.get_lines() if line.get_gid() != "limit"]
 
 
 def expected(series, k, prismatic):

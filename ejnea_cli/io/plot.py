@@ -57,6 +57,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from ..core.errors import OutputError
+from ..core.limits import BOUNDS, bands
 from ..core.registry import FIGURE_FORMATS, kind_of
 from .results import atomic_file, read_result
 
@@ -140,6 +141,7 @@ LOG_FLOOR = 1e-16        # fig2_tracking_error_log: the floor's relative size an
 BAND_WIDTH = 5.0         # fig4_link_positions: the q_d band (points) and its opacity
 BAND_ALPHA = 0.3
 LINE_WIDTH = 1.6
+LIMIT_WIDTH = 0.8        # the dashed lines at the limits
 TITLE_CHARS = 70         # longer titles put the robot, trajectory and mode on a second line
 
 
@@ -237,9 +239,18 @@ def meta_for(robot, traj=None, kind=None, mode=None) -> dict:
     Trajectory, the same keys `load` returns."""
     meta = {"robot": robot.name, "trajectory": traj.name if traj is not None else "",
             "joint_names": list(robot.joint_names),
-            "joint_types": ["prismatic" if p else "revolute" for p in robot.prismatic]}
+            "joint_types": ["prismatic" if p else "revolute" for p in robot.prismatic],
+            "limits": limit_lines(robot)}
     meta.update({k: v for k, v in (("kind", kind), ("mode", mode)) if v})
     return meta
+
+
+def limit_lines(robot) -> dict:
+    """{quantity: (lower (N,), upper (N,))} of the robot's defined limits on the
+    quantities the figures draw (SI; +-inf where a joint has none)."""
+    centre, half = bands(robot)
+    return {b.quantity: (centre[i] - half[i], centre[i] + half[i])
+            for i, b in enumerate(BOUNDS) if np.isfinite(half[i]).any()}
 
 
 def _plain(text) -> str:
@@ -272,7 +283,9 @@ def figures(t, series, meta=None, figures=None, max_points=None) -> list:
     not raises ValueError.  Each Figure's label is its file stem (`fig.get_label()`); the
     joint lines are in joint order, on `fig.axes[0]` (revolute) and, for prismatic joints,
     `fig.axes[1]` (right axis); in fig4_link_positions each joint has two lines, its q_d
-    band (gid 'q_d') and then its q (gid 'q').  Lines longer than max_points are decimated
+    band (gid 'q_d') and then its q (gid 'q').  meta['limits'] ({quantity: (lower,
+    upper)}, `limit_lines`) adds a thin dashed line of the joint's colour at each finite
+    limit of the quantity drawn (gid 'limit', after the joints' lines).  Lines longer than max_points are decimated
     (`decimate_indices`; None: MAX_POINTS, 0: never)."""
     meta = meta or {}
     kind = kind_of(meta, series).name
@@ -293,8 +306,25 @@ def figures(t, series, meta=None, figures=None, max_points=None) -> list:
     for spec in wanted:
         data = np.asarray(series[spec.quantity], float)[idx]
         desired = np.asarray(series["q_d"], float)[idx] if spec.draw == "tracking" else None
-        figs.append(_figure(spec, t[idx], data, names, prismatic, title_subject, desired))
+        fig = _figure(spec, t[idx], data, names, prismatic, title_subject, desired)
+        bounds = (meta.get("limits") or {}).get(spec.quantity)
+        if bounds is not None and spec.draw != "log":
+            _limit_lines(fig, spec, bounds, prismatic)
+        figs.append(fig)
     return figs
+
+
+def _limit_lines(fig, spec, bounds, prismatic):
+    """Thin dashed lines of each joint's colour at its finite limits."""
+    ax = fig.axes[0]
+    right = fig.axes[1] if len(fig.axes) > 1 else ax       # prismatic joints' axis
+    for i in range(len(prismatic)):
+        for value in (bounds[0][i], bounds[1][i]):
+            if np.isfinite(value):
+                line = (right if prismatic[i] else ax).axhline(
+                    _drawn(value, spec, prismatic[i]), color=line_style(i)[0],
+                    linestyle=(0, (4, 3)), linewidth=LIMIT_WIDTH, label=f"_{i} limit")
+                line.set_gid("limit")
 
 
 def _drawn(y, spec, prismatic_joint):
@@ -443,7 +473,7 @@ def load(path, robot=None):
             if "__" not in path.stem:
                 meta["trajectory"] = ""
         meta.update({k: v for k, v in meta_for(robot).items()
-                     if k in ("joint_names", "joint_types")})
+                     if k in ("joint_names", "joint_types", "limits")})
     meta["file"] = str(path)
     return t, {q: np.asarray(series[q], float) for q in needed}, meta
 
