@@ -134,7 +134,7 @@ CASES = [
     case("robot-unknown-dh-alpa", "robot", rename("joints[1].dh.alpha", "alpa"),
          "joints[1].dh.alpa", "did you mean 'alpha'?"),
     case("robot-unknown-no-close-match", "robot", setv("joints[0].colour", "red"),
-         "joints[0].colour", "unknown field (valid: name, type, dh, link, drive)"),
+         "joints[0].colour", "unknown field (valid: name, type, dh, link, drive, limits)"),
     case("robot-unknown-key-with-newline", "robot", setv("joints[0].link.ma\nss", 1.0),
          "joints[0].link.'ma\\nss'", "did you mean 'mass'?"),
     case("traj-unknown-sampletime", "traj", rename("sample_time", "sampletime"), "sampletime",

@@ -458,3 +458,34 @@ def test_installed_ejnea_refuses_bad_limits_and_impossible_retimes_in_one_line(t
     assert p.returncode == 1 and not (tmp_path / "r.yaml").exists()
     assert len(p.stderr.splitlines()) == 1 and "elbow |tau| " in p.stderr
     assert "Traceback" not in p.stderr
+
+
+# ---- the README ------------------------------------------------------------------------------
+
+def test_readme_limits_section_runs_as_written(tmp_path):
+    """The Limits section's commands, in a copy of the repository's specs (`ejnea` run as
+    `python -m ejnea_cli`), print the lines the section shows."""
+    import os
+    import re
+    import shutil
+    text = (ROOT / "README.md").read_text()
+    start = text.index("\n## Limits: can the motors do it?\n")
+    section = text[start:text.index("\n## ", start + 1)]
+    (code,) = re.findall(r"```bash\n(.*?)```", section, re.S)
+    shown = re.findall(r"^    (wrote .*)$", section, re.M)
+    assert len(shown) == 2
+    shutil.copytree(ROOT / "robots", tmp_path / "robots")
+    shutil.copytree(ROOT / "trajectories", tmp_path / "trajectories")
+    bindir = tmp_path / ".bin"
+    bindir.mkdir()
+    (bindir / "ejnea").write_text(f'#!/bin/sh\nexec "{sys.executable}" -m ejnea_cli "$@"\n')
+    (bindir / "ejnea").chmod(0o755)
+    env = {**os.environ, "PATH": f"{bindir}{os.pathsep}{os.environ['PATH']}"}
+    r = subprocess.run(["bash", "-euo", "pipefail", "-c", code], cwd=tmp_path, env=env,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    printed = r.stdout.splitlines()
+    for line in shown:
+        assert line in printed, (line, printed)
+    assert printed[-1].endswith("; limits ok")
+    assert "limits exceeded: panda_joint4 q" in printed[3]      # validate's pair line
