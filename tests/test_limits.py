@@ -489,3 +489,10 @@ def test_readme_limits_section_runs_as_written(tmp_path):
         assert line in printed, (line, printed)
     assert printed[-1].endswith("; limits ok")
     assert "limits exceeded: panda_joint4 q" in printed[3]      # validate's pair line
+
+
+def test_retime_refuses_a_form_it_cannot_write():
+    from ejnea_cli.io.specs import retimed_spec
+    traj = ej.load_trajectory(LWR_TRAJ)
+    with pytest.raises(ej.SpecError, match="retime writes rest-to-rest and waypoints specs only"):
+        retimed_spec({"sample_time": 0.01, "samples": []}, traj, "s.yaml")

@@ -15,7 +15,7 @@ from ..core import limits as limits_mod
 from ..core.errors import OutputError, SpecError
 from ..core.model import Robot
 from ..core.nominal import check_pair, feedforward_chunks
-from ..core.registry import POLES, TRACK
+from ..core.registry import POLES, TRACK, VERSION
 from ..io.results import atomic_file, output_format, output_target, refuse_inputs
 from ..io.specs import (dump_spec, load_any, load_gains, load_robot, load_trajectory,
                         read_yaml, retimed_spec, trajectory_from_mapping)
@@ -49,21 +49,17 @@ def retime(robot, trajectory, output, margin):
     data, source, _ = read_yaml(trajectory, "trajectory")
     traj = trajectory_from_mapping(data, source)
     refuse_inputs(output, [robot, trajectory, rob.source.get("urdf")])
+    retimed_spec(data, traj, source)        # a form it cannot write fails before the search
     res = limits_mod.retime(rob, traj, margin)
-    spec = retimed_spec(data, res.trajectory, source)      # before anything is written
+    spec = retimed_spec(data, res.trajectory, source)
     span = traj.times[-1] - traj.times[0]
     held = f" with margin {margin:g}" if margin else ""
-    header = (f"{os.path.basename(trajectory)} retimed by ejnea {__version__()} for robot "
+    header = (f"{os.path.basename(trajectory)} retimed by ejnea {VERSION} for robot "
               f"'{rob.name}'{held}: every time x {res.s:.6g}")
     with atomic_file(output) as f:
         f.write(dump_spec(spec, header).encode("utf-8"))
     click.echo(f"wrote {output}: s = {res.s:.4g}, duration {span * res.s:.6g} s (was "
                f"{span:g} s); binding: {res.binding.binding_text()}")
-
-
-def __version__():
-    from ..core.registry import VERSION
-    return VERSION
 
 
 def plot(result, output, fmt, which, robot):
