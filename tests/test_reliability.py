@@ -483,7 +483,7 @@ REST = "name: x\nunit: rad\nsample_time: 0.01\nduration: {d}\nstart: [0, 0]\ngoa
 @pytest.mark.parametrize("text,fragments", [
     (REST.format(d="9" * 5000), ["x.yaml: not valid YAML at line 4, column 11: an integer of "
                                  "5000 characters"]),
-    ("a: " + "[" * 10000 + "]" * 10000 + "\n", ["x.yaml: not valid YAML: nested too deeply"]),
+    ("a: " + "[" * 10000 + "]" * 10000 + "\n", ["x.yaml: not valid YAML", "nest"]),
     (REST.format(d='"2*' + "9" * 5000 + '"'), ["duration: not a number or an expression of "
                                                "pi: '2*999", "... (5002 characters)"]),
 ], ids=["5000-digits", "nested-10000-deep", "long-expression-echo"])

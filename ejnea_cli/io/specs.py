@@ -10,15 +10,17 @@ import difflib
 import math
 import operator
 import os
+import re
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import yaml
 
 from ..core.control import Gains
 from ..core.errors import ECHO_CHARS, SpecError, echo
-from ..core.model import (DEFAULT_GRAVITY, PRISMATIC, REVOLUTE, Robot, from_dh, inertia_problem,
-                          with_payload)
+from ..core.model import (DEFAULT_GRAVITY, PRISMATIC, REVOLUTE, Limits, Robot, from_dh,
+                          inertia_problem, with_payload)
 from ..core.trajectory import Trajectory
 from . import urdf as urdf_mod
 from .inputs import read_input
@@ -80,6 +82,10 @@ def read_yaml(path_or_mapping, kind):
         raise SpecError(path, None, "not a text (UTF-8) file") from None
     except ValueError as e:  # e.g. an embedded NUL in the path
         raise SpecError(repr(str(path)), None, f"cannot read: {e}") from None
+    if text.lstrip().startswith("<") and "<robot" in text:
+        what = "spec" if kind == "spec" else f"{kind} spec"
+        raise SpecError(path, None, f"is a URDF file, not a YAML {what} (a robot spec names "
+                                    "it: urdf: FILE, base_link, tip_link, drives)")
     try:
         data = yaml.load(text, Loader=_UniqueKeyLoader)
     except RecursionError:
@@ -229,10 +235,19 @@ def parse_number(raw, node, key):
 # ---- robot -----------------------------------------------------------------------------
 
 ROBOT_FIELDS = ("name", "gravity", "joints", "payload")
-JOINT_FIELDS = ("name", "type", "dh", "link", "drive")
+JOINT_FIELDS = ("name", "type", "dh", "link", "drive", "limits")
 DH_FIELDS = ("alpha", "a", "d", "theta")
 LINK_FIELDS = ("mass", "com", "inertia")
-DRIVE_FIELDS = ("inertia", "stiffness", "viscous_friction")
+DRIVE_FIELDS = ("inertia", "stiffness", "viscous_friction", "limits")
+# `limits` fields -> the Limits field each gives (position gives lower and upper): the
+# link side under a DH joint, the drive under its drive, and both under a URDF spec's
+# `drives` entries (where `velocity` is the link's, as a URDF <limit velocity> is)
+JOINT_LIMIT_FIELDS = {"position": "position", "velocity": "velocity"}
+DRIVE_LIMIT_FIELDS = {"torque": "torque", "velocity": "drive_velocity",
+                      "deflection": "deflection"}
+URDF_LIMIT_FIELDS = {"position": "position", "velocity": "velocity", "torque": "torque",
+                     "drive_velocity": "drive_velocity", "deflection": "deflection"}
+_UNIT_WORDS = re.compile(r"[\d.)]\s*(rad|deg|degrees?|m|mm|cm|n|nm|n\s*m)(/s(\^?2)?)?$", re.I)
 JOINT_TYPES = {"revolute": REVOLUTE, "prismatic": PRISMATIC}
 
 
@@ -342,7 +357,69 @@ def positive_roots(coeffs) -> int:
     return changes([q[0] for q in chain]) - changes([q[-1] for q in chain])
 
 
-def drive(node: Node, required=("inertia", "stiffness")) -> dict:
+class Given(NamedTuple):
+    """A limit as a spec gives it: its value ((lower, upper) for a position), its field
+    path, and whether it was written with pi (an angle: wrong on a prismatic joint)."""
+    value: object
+    field: str
+    with_pi: bool
+
+
+def limits(node: Node, fields: dict) -> dict:
+    """{Limits field: Given} from a `limits` mapping whose allowed fields are `fields`
+    (spec field -> Limits field).  Each limit is > 0; a position is [lower, upper] with
+    lower < upper; numbers carry no unit (the joint's own SI units)."""
+    node.check_keys(tuple(fields))
+    out = {}
+    for key, target in fields.items():
+        if key not in node.data:
+            continue
+        raw = node.data[key]
+        if key == "position":
+            if not isinstance(raw, list) or len(raw) != 2:
+                raise node.error(key, f"expected 2 numbers [lower, upper], got {_kind(raw)}"
+                                 + (f" of {len(raw)}" if isinstance(raw, list) else ""))
+            pos = Node(raw, node.source, node.sub(key))
+            lower, upper = (_limit_number(pos, i, positive=False) for i in range(2))
+            if not lower < upper:
+                raise node.error(key, f"lower {lower:g} must be below upper {upper:g}")
+            value = (lower, upper)
+        else:
+            raw = [raw]
+            value = _limit_number(node, key, positive=True)
+        with_pi = any(isinstance(x, str) and "pi" in x.lower() for x in raw)
+        out[target] = Given(value, node.sub(key), with_pi)
+    return out
+
+
+def _limit_number(node: Node, key, positive):
+    raw = node.data[key]
+    if isinstance(raw, str) and _UNIT_WORDS.search(raw.strip()):
+        raise node.error(key, f"no units: {echo(raw)}; give the number in the joint's own SI "
+                              "units (rad, rad/s, N m; m, m/s, N if prismatic)")
+    return node.number(key, positive=positive)
+
+
+def limit_arrays(given: list, types, source) -> Limits:
+    """Limits from one {Limits field: Given} per joint (joint types: a limit written with
+    pi on a prismatic joint is an angle where metres are meant: refused)."""
+    N = len(given)
+    arrays = {f: np.full(N, np.inf) for f in Limits.__dataclass_fields__}
+    arrays["lower"] = -arrays["lower"]
+    for i, entries in enumerate(given):
+        for target, g in entries.items():
+            if g.with_pi and types[i] == PRISMATIC:
+                raise SpecError(source, g.field, "written with pi on a prismatic joint: its "
+                                                 "limits are in m, m/s, N (the joint's own "
+                                                 "units; there is no unit field)")
+            if target == "position":
+                arrays["lower"][i], arrays["upper"][i] = g.value
+            else:
+                arrays[target][i] = g.value
+    return Limits(**arrays)
+
+
+def drive(node: Node, required=("inertia", "stiffness"), limit_fields=DRIVE_LIMIT_FIELDS) -> dict:
     """The fields of a drive entry that are present: inertia B, stiffness (k1, ks),
     viscous_friction F."""
     node.check_keys(DRIVE_FIELDS, required=required)
@@ -353,6 +430,8 @@ def drive(node: Node, required=("inertia", "stiffness")) -> dict:
         out["stiffness"] = stiffness(node)
     if "viscous_friction" in node.data:
         out["viscous_friction"] = node.number("viscous_friction", nonneg=True)
+    if "limits" in node.data:
+        out["limits"] = limits(node.child("limits"), limit_fields)
     return out
 
 
@@ -382,12 +461,13 @@ def robot_from_mapping(data, source, base_dir=None) -> Robot:
             "joints" not in data and any(k in data for k in URDF_ONLY_FIELDS))):
         return urdf_robot_from_mapping(data, source, base_dir)
     top = Node(data, source)
+    _not_the_other_kind(top, ROBOT_FIELDS, TRAJECTORY_MARKS, "a trajectory", "robot")
     top.check_keys(ROBOT_FIELDS, required=("joints",))
     name = top.string("name") if "name" in data else Path(source).stem
     gravity = top.vector("gravity", 3) if "gravity" in data else np.array(DEFAULT_GRAVITY)
     joints = top.list("joints")
     cols = {k: [] for k in ("names", "types", "alpha", "a", "d", "theta", "mass", "com",
-                            "inertia", "drives")}
+                            "inertia", "drives", "limits")}
     for i, j in enumerate(joints):
         j.check_keys(JOINT_FIELDS, required=("type", "dh", "link", "drive"))
         jname = j.string("name") if "name" in j.data else f"j{i + 1}"
@@ -408,11 +488,14 @@ def robot_from_mapping(data, source, base_dir=None) -> Robot:
         cols["com"].append(link.vector("com", 3))
         cols["inertia"].append(inertia_matrix(link, "inertia"))
         cols["drives"].append(drive(j.child("drive")))
+        own = limits(j.child("limits"), JOINT_LIMIT_FIELDS) if "limits" in j.data else {}
+        cols["limits"].append({**own, **cols["drives"][-1].get("limits", {})})
     d = drive_arrays(cols["drives"])
     robot = from_dh(name, cols["names"], cols["types"], cols["alpha"], cols["a"], cols["d"],
                     cols["theta"], cols["mass"], cols["com"], cols["inertia"], d["B"],
                     d["K"], gravity)
-    robot = robot.replace(F=d["F"], spring=d["spring"], source={"file": source})
+    robot = robot.replace(F=d["F"], spring=d["spring"], source={"file": source},
+                          limits=limit_arrays(cols["limits"], cols["types"], source))
     return payload(top, robot)
 
 
@@ -455,11 +538,28 @@ def urdf_robot_from_mapping(data, source, base_dir=None) -> Robot:
         chain = model.chain(base_link, tip_link)
     except urdf_mod.ChainError as e:
         raise top.error(e.field, e.message) from None
-    d = drive_arrays(_chain_drives(top, entries, chain, model))
+    drives = _chain_drives(top, entries, chain, model)
+    d = drive_arrays(drives)
     if name is None:
         name = model.name if model.name and model.name.isprintable() else Path(source).stem
     robot = chain.robot(name, d["B"], d["K"], gravity, source={"file": source, "urdf": shown})
-    return payload(top, robot.replace(F=d["F"], spring=d["spring"]))
+    given = [{**_urdf_limits(chain, i), **entries.get(DEFAULT_DRIVE, {}).get("limits", {}),
+              **entries.get(jname, {}).get("limits", {})}
+             for i, jname in enumerate(chain.joint_names)]
+    return payload(top, robot.replace(F=d["F"], spring=d["spring"],
+                                      limits=limit_arrays(given, chain.joint_type, source)))
+
+
+def _urdf_limits(chain, i) -> dict:
+    """{Limits field: Given} of chain joint i's URDF <limit> (what it defines)."""
+    lim, out = chain.limits, {}
+    where = f"{chain.urdf}: joint[{chain.joint_names[i]}].limit"
+    if np.isfinite(lim["lower"][i]):
+        out["position"] = Given((lim["lower"][i], lim["upper"][i]), where, False)
+    for urdf_name, target in (("velocity", "velocity"), ("effort", "torque")):
+        if np.isfinite(lim[urdf_name][i]):
+            out[target] = Given(lim[urdf_name][i], where, False)
+    return out
 
 
 def _drive_entries(top: Node) -> dict:
@@ -474,7 +574,7 @@ def _drive_entries(top: Node) -> dict:
     for key in drives.data:
         if not isinstance(key, str):
             raise drives.error(str(key), f"expected a joint name, got {_kind(key)}")
-        entries[key] = drive(drives.child(key), required=())
+        entries[key] = drive(drives.child(key), required=(), limit_fields=URDF_LIMIT_FIELDS)
     return entries
 
 
@@ -543,6 +643,7 @@ def trajectory_from_mapping(data, source) -> Trajectory:
     if waypoint_form and any(k in data for k in ("start", "goal", "duration")):
         bad = next(k for k in ("start", "goal", "duration") if k in data)
         raise top.error(bad, "not allowed beside 'waypoints' (use one form: rest-to-rest or waypoints)")
+    _not_the_other_kind(top, allowed, ROBOT_MARKS, "a robot", "trajectory")
     top.check_keys(allowed, required)
     name = top.string("name") if "name" in data else Path(source).stem
     unit = data.get("unit", "rad")
@@ -606,15 +707,69 @@ def load_trajectory(path_or_mapping) -> Trajectory:
     return trajectory_from_mapping(data, source)
 
 
+ROBOT_MARKS = ("joints",) + URDF_ONLY_FIELDS
+TRAJECTORY_MARKS = ("waypoints", "start", "goal", "duration", "sample_time")
+
+
+def _not_the_other_kind(top: Node, allowed, marks, other, kind):
+    """A spec of the other kind (it has one of `marks`) given as a `kind` spec: say so,
+    at its first field that a `kind` spec does not have."""
+    if isinstance(top.data, dict) and any(k in top.data for k in marks):
+        extra = next((k for k in top.data if k not in allowed), None)
+        if extra is not None:
+            mark = next(k for k in top.data if k in marks)
+            raise top.error(str(extra), f"unknown field: this is {other} spec (it has "
+                                        f"'{mark}'), not a {kind} spec")
+
+
 def load_any(path):
     """A robot or a trajectory, told apart by their fields (for `ejnea validate`)."""
     data, source, base = read_yaml(path, "spec")
-    if "joints" in data or any(k in data for k in URDF_ONLY_FIELDS):
+    if any(k in data for k in ROBOT_MARKS):
         return robot_from_mapping(data, source, base)
     if any(k in data for k in ("waypoints", "start", "goal", "duration")):
         return trajectory_from_mapping(data, source)
     raise SpecError(source, None, "neither a robot spec (needs 'joints') nor a trajectory spec "
                                   "(needs 'start'/'goal' or 'waypoints')")
+
+
+def retimed_spec(data, scaled: Trajectory, source) -> dict:
+    """The trajectory spec `data` (the mapping a trajectory was loaded from) rewritten for
+    `scaled`, that motion with its times scaled (`limits.time_scaled`): rest-to-rest gets
+    the new duration; waypoints their new times and derivatives (those written; the
+    others stay 0).  Everything else stays as written."""
+    out = dict(data)
+    if "waypoints" in data:
+        out["waypoints"] = []
+        for i, w in enumerate(data["waypoints"]):
+            w = dict(w, time=_short(scaled.times[i]))
+            for k, key in enumerate(("velocity", "acceleration", "jerk"), start=1):
+                if key in w:
+                    w[key] = [float(x) for x in scaled.knots[i, k]]
+            out["waypoints"].append(w)
+    elif "duration" in data:
+        out["duration"] = _short(scaled.times[-1] - scaled.times[0])
+    else:          # a trajectory form without a writer here (e.g. sampled motions)
+        raise SpecError(source, None, "retime writes rest-to-rest and waypoints specs only")
+    return out
+
+
+def _short(t) -> float:
+    """A time as 12 significant digits (3.98, not 3.9800000000000004)."""
+    return float(f"{float(t):.12g}")
+
+
+class _PlainDumper(yaml.SafeDumper):
+    def ignore_aliases(self, data):
+        return True
+
+
+def dump_spec(data, header="") -> str:
+    """YAML text of a spec: `header` as comment lines, then the fields in their order,
+    innermost lists and mappings in flow style."""
+    comment = "".join(f"# {line}\n" for line in header.splitlines())
+    return comment + yaml.dump(data, Dumper=_PlainDumper, sort_keys=False,
+                               default_flow_style=None, allow_unicode=True)
 
 
 # ---- controller gains --------------------------------------------------------------------
