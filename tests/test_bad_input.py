@@ -672,7 +672,7 @@ def test_validate_reports_each_bad_file_and_each_good_one(tmp_path):
         "triangle inequality (I1 + I2 >= I3)",
         f"error: {bad_traj}: waypoints[1].time: waypoint times must increase: 0 after 0",
         f"error: {neither}: neither a robot spec (needs 'joints') nor a trajectory spec "
-        "(needs 'start'/'goal' or 'waypoints')",
+        "(needs 'start'/'goal', 'waypoints' or 'samples')",
         f"error: {missing}: no such file",
     ]
     ok = result.stdout.splitlines()

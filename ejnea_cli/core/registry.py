@@ -114,3 +114,9 @@ MAX_STEP = 1e-4            # s, the largest RK4 step of `track` / `simulate`
 POLES = 20.0               # 1/s, the default pole of `track`'s error dynamics
 CONNECT_TIMEOUT = 10.0     # s, to reach a Dask scheduler
 CHUNK = 10_000             # samples computed and written at a time
+
+# fitting samples (a samples trajectory spec's `fit`, and `ejnea fit`): the boundaries of
+# the septic spline (see core/spline.py) and the defaults
+BOUNDARIES = ("rest", "free")
+FIT_TOLERANCE = 0.0        # 0: through every sample
+FIT_BOUNDARY = "free"

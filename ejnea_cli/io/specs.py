@@ -7,9 +7,11 @@ from __future__ import annotations
 
 import ast
 import difflib
+import json
 import math
 import operator
 import os
+import re
 from pathlib import Path
 
 import numpy as np
@@ -19,8 +21,10 @@ from ..core.control import Gains
 from ..core.errors import SpecError
 from ..core.model import (DEFAULT_GRAVITY, PRISMATIC, REVOLUTE, Robot, from_dh, inertia_problem,
                           with_payload)
+from ..core.registry import BOUNDARIES, FIT_BOUNDARY, FIT_TOLERANCE
 from ..core.trajectory import Trajectory
 from . import urdf as urdf_mod
+from .samples import Samples, read_samples
 
 
 # ---- reading ---------------------------------------------------------------------------
@@ -480,93 +484,246 @@ def load_robot(path_or_mapping) -> Robot:
 # ---- trajectory ------------------------------------------------------------------------
 
 REST_FIELDS = ("name", "unit", "duration", "sample_time", "start", "goal", "tip_wrench")
-WAYPOINT_TRAJ_FIELDS = ("name", "unit", "sample_time", "waypoints", "tip_wrench")
+WAYPOINT_TRAJ_FIELDS = ("name", "unit", "sample_time", "waypoints", "smooth", "tip_wrench")
+SAMPLES_TRAJ_FIELDS = ("name", "unit", "samples", "joints", "topic", "fit", "sample_time",
+                       "tip_wrench")
 WRENCH_FIELDS = ("force", "moment")
 WAYPOINT_FIELDS = ("time", "position", "velocity", "acceleration", "jerk")
+DERIVATIVES = ("velocity", "acceleration", "jerk")
+FIT_FIELDS = ("tolerance", "boundary")
+FIT_DEFAULTS = {"tolerance": FIT_TOLERANCE, "boundary": FIT_BOUNDARY}
 UNITS = ("rad", "deg")
 MAX_SAMPLES = 1e9
+# the three forms, told apart by the field that only one has (rest to rest: none)
+FORM_FIELDS = {"waypoints": ("start", "goal", "duration", "samples"),
+               "samples": ("start", "goal", "duration", "waypoints", "smooth")}
 
 
-def trajectory_from_mapping(data, source) -> Trajectory:
+def trajectory_from_mapping(data, source, base_dir=None, joint_names=None) -> Trajectory:
+    """A Trajectory from a parsed spec of any of the three forms: rest to rest, waypoints
+    (`smooth: true`: C^6 via points), samples (a CSV or MCAP file relative to base_dir,
+    the working directory if None, fitted by a septic spline).  `joint_names`: the
+    robot's, which pick and order the joints of named MCAP samples by default."""
     top = Node(data, source)
-    waypoint_form = "waypoints" in data
-    allowed = WAYPOINT_TRAJ_FIELDS if waypoint_form else REST_FIELDS
-    required = ("sample_time", "waypoints") if waypoint_form else ("duration", "sample_time", "start", "goal")
-    if waypoint_form and any(k in data for k in ("start", "goal", "duration")):
-        bad = next(k for k in ("start", "goal", "duration") if k in data)
-        raise top.error(bad, "not allowed beside 'waypoints' (use one form: rest-to-rest or waypoints)")
-    top.check_keys(allowed, required)
+    form = next((f for f in FORM_FIELDS if isinstance(data, dict) and f in data), None)
+    if form is not None:
+        bad = next((k for k in FORM_FIELDS[form] if k in data), None)
+        if bad is not None:
+            raise top.error(bad, f"not allowed beside '{form}' (use one form: rest-to-rest, "
+                                 "waypoints or samples)")
+    if form == "waypoints":
+        top.check_keys(WAYPOINT_TRAJ_FIELDS, ("sample_time", "waypoints"))
+    elif form == "samples":
+        top.check_keys(SAMPLES_TRAJ_FIELDS, ("samples",))
+    else:
+        top.check_keys(REST_FIELDS, ("duration", "sample_time", "start", "goal"))
     name = top.string("name") if "name" in data else Path(source).stem
-    unit = data.get("unit", "rad")
+    unit = _unit(top)
+    extra = {}
+    if form == "samples":
+        base = Path.cwd() if base_dir is None else Path(base_dir)
+        fitted, dt, extra = _sampled(top, base, joint_names)
+        times, knots, count_field = fitted.times, fitted.knots, extra["count_field"]
+    else:
+        dt = top.number("sample_time", positive=True)
+        times, knots, count_field = _waypoints(top) if form == "waypoints" else _rest(top)
+    return _trajectory(top, name, unit, dt, times, knots, _wrench(top),
+                       {"file": source, "count_field": count_field, **extra})
+
+
+def _unit(top: Node) -> str:
+    unit = top.data.get("unit", "rad")
     if unit not in UNITS:
         raise top.error("unit", f"unknown unit {unit!r} (valid: rad, deg)")
-    dt = top.number("sample_time", positive=True)
-    if waypoint_form:
-        nodes = top.list("waypoints")
-        times, knots = [], []
-        n = None
-        for w in nodes:
-            w.check_keys(WAYPOINT_FIELDS, required=("time", "position"))
-            p = w.vector("position", n)
-            n = len(p)
-            if n == 0:
-                raise w.error("position", "must not be empty")
-            knots.append([p] + [w.vector(k, n) if k in w.data else np.zeros(n)
-                                for k in ("velocity", "acceleration", "jerk")])
-            t = w.number("time", nonneg=True)
-            if times and not t > times[-1]:
-                raise w.error("time", f"waypoint times must increase: {t:g} after {times[-1]:g}")
-            times.append(t)
-        if len(times) < 2:
-            raise top.error("waypoints", "need at least 2 waypoints")
-        count_field = "waypoints[0].position"
-    else:
-        T = top.number("duration", positive=True)
-        p0 = top.vector("start")
-        if len(p0) == 0:
-            raise top.error("start", "must not be empty")
-        p1 = top.vector("goal", len(p0))
-        z = np.zeros(len(p0))
-        times, knots = [0.0, T], [[p0, z, z, z], [p1, z, z, z]]
-        count_field = "start"
-    span = times[-1] - times[0]
+    return unit
+
+
+def _rest(top: Node):
+    """Rest to rest: one segment, zero derivatives at both ends."""
+    T = top.number("duration", positive=True)
+    p0 = top.vector("start")
+    if len(p0) == 0:
+        raise top.error("start", "must not be empty")
+    p1 = top.vector("goal", len(p0))
+    z = np.zeros(len(p0))
+    return np.array([0.0, T]), np.array([[p0, z, z, z], [p1, z, z, z]]), "start"
+
+
+def _waypoints(top: Node):
+    """Waypoints joined by degree-7 segments (missing derivatives 0), or with `smooth:
+    true` the C^6 spline through their positions (interior ones give only a position)."""
+    smooth = top.data.get("smooth", False)
+    if not isinstance(smooth, bool):
+        raise top.error("smooth", f"expected true or false, got {_kind(smooth)}")
+    nodes = top.list("waypoints")
+    times, knots = [], []
+    n = None
+    for i, w in enumerate(nodes):
+        w.check_keys(WAYPOINT_FIELDS, required=("time", "position"))
+        if smooth and 0 < i < len(nodes) - 1:
+            given = next((k for k in DERIVATIVES if k in w.data), None)
+            if given is not None:
+                raise w.error(given, "not allowed with 'smooth: true' (an interior via "
+                                     "point gives a position only)")
+        p = w.vector("position", n)
+        n = len(p)
+        if n == 0:
+            raise w.error("position", "must not be empty")
+        knots.append([p] + [w.vector(k, n) if k in w.data else np.zeros(n)
+                            for k in DERIVATIVES])
+        t = w.number("time", nonneg=True)
+        if times and not t > times[-1]:
+            raise w.error("time", f"waypoint times must increase: {t:g} after {times[-1]:g}")
+        times.append(t)
+    if len(times) < 2:
+        raise top.error("waypoints", "need at least 2 waypoints")
+    times, knots = np.array(times), np.array(knots)
+    if smooth:
+        from ..core import spline       # scipy loads only for the splines (~0.7 s)
+        with np.errstate(all="ignore"):       # extreme specs: caught by _trajectory
+            knots = spline.via_points(times, knots[:, 0], knots[0, 1:], knots[-1, 1:]).knots
+    return times, knots, "waypoints[0].position"
+
+
+def _sampled(top: Node, base: Path, joint_names):
+    """The samples form: (Fit, sample time, source entries)."""
+    joints = None
+    if "joints" in top.data:
+        joints = [j.data for j in top.list("joints")]
+        for i, j in enumerate(joints):
+            Node(joints, top.source, "joints").string(i)
+    topic = top.string("topic") if "topic" in top.data else None
+    settings = dict(FIT_DEFAULTS)
+    if "fit" in top.data:
+        fit_node = top.child("fit")
+        fit_node.check_keys(FIT_FIELDS)
+        if "tolerance" in fit_node.data:
+            settings["tolerance"] = fit_node.number("tolerance", nonneg=True)
+        if "boundary" in fit_node.data:
+            settings["boundary"] = _boundary(fit_node, fit_node.data["boundary"])
+    dt = top.number("sample_time", positive=True) if "sample_time" in top.data else None
+    path = base / top.string("samples")
+    samples = read_samples(path, top, joints, topic, joint_names)
+    fitted, dt = fit_samples(samples, top, settings["tolerance"], settings["boundary"], dt)
+    return fitted, dt, {"samples": str(path), "count_field": "joints" if joints else "samples",
+                        "fit": {**settings, "residual": fitted.residual.tolist(),
+                                "interpolated": fitted.interpolated,
+                                "joints": list(samples.names)}}
+
+
+def _boundary(node: Node, value, key="boundary") -> str:
+    if value not in BOUNDARIES:
+        raise node.error(key, f"unknown boundary {value!r} (valid: {', '.join(BOUNDARIES)})")
+    return value
+
+
+UNIFORM = 1e-6     # sample spacings within this fraction of their mean count as uniform
+
+
+def fit_samples(samples: Samples, ref, tolerance, boundary, sample_time=None):
+    """(Fit, sample time) of samples: the septic spline (`core.spline.fit`), and
+    `sample_time`, or when None the samples' own spacing if uniform."""
+    from ..core import spline       # scipy loads only for the splines (~0.7 s)
+    n, need = len(samples.t), spline.MIN_SAMPLES[boundary]
+    if n < need:
+        raise ref.error("samples", f"{samples.path} holds {n} sample{'s' * (n != 1)}; a "
+                                   f"'{boundary}' fit needs at least {need}")
+    if sample_time is None:
+        sample_time = _own_spacing(samples, ref)
+    with np.errstate(all="ignore"):
+        return spline.fit(samples.t, samples.y, tolerance, boundary), sample_time
+
+
+def _own_spacing(samples: Samples, ref) -> float:
+    """The samples' spacing when uniform (rounded to 12 digits when that still divides
+    the span), else an error asking for sample_time."""
+    d = np.diff(samples.t)
+    span = samples.t[-1] - samples.t[0]
+    dt = span / len(d)
+    if np.abs(d - dt).max() > UNIFORM * dt:
+        raise ref.error("sample_time", f"the samples of {samples.path} are not uniformly "
+                                       f"spaced ({d.min():.6g} to {d.max():.6g} s): give "
+                                       "the output sample time")
+    short = float(f"{dt:.12g}")
+    return short if abs(span / short - len(d)) <= 1e-9 * len(d) else dt
+
+
+def _wrench(top: Node):
+    """The seed's f_{N+1}, n_{N+1}: what the tip exerts, in the tip frame (or None)."""
+    if "tip_wrench" not in top.data:
+        return None
+    wn = top.child("tip_wrench")
+    wn.check_keys(WRENCH_FIELDS)
+    return np.concatenate([wn.vector(k, 3) if k in wn.data else np.zeros(3)
+                           for k in WRENCH_FIELDS])
+
+
+def check_steps(ref, dt, span, key="sample_time"):
+    """dt must divide the time span into a whole number of steps (at most MAX_SAMPLES)."""
     steps = span / dt
     if steps > MAX_SAMPLES:
-        raise top.error("sample_time", f"{dt:g} s over {span:g} s gives {steps:.3g} samples "
-                                       f"(at most {MAX_SAMPLES:.0e})")
+        raise ref.error(key, f"{dt:g} s over {span:g} s gives {steps:.3g} samples "
+                             f"(at most {MAX_SAMPLES:.0e})")
     if abs(steps - round(steps)) > 1e-9 * max(steps, 1.0) or round(steps) < 1:
-        raise top.error("sample_time", f"{dt:g} s does not divide the time span {span:g} s "
-                                       "into a whole number of steps")
-    wrench = None
-    if "tip_wrench" in data:        # the seed's f_{N+1}, n_{N+1}: what the tip exerts, tip frame
-        wn = top.child("tip_wrench")
-        wn.check_keys(WRENCH_FIELDS)
-        wrench = np.concatenate([wn.vector(k, 3) if k in wn.data else np.zeros(3)
-                                 for k in WRENCH_FIELDS])
-    traj = Trajectory(name=name, unit=unit, sample_time=dt, times=np.array(times),
-                      knots=np.array(knots), source={"file": source, "count_field": count_field},
-                      tip_wrench=wrench)
-    if not np.isfinite(traj.coeffs).all():
-        raise top.error(count_field.split("[")[0].split(".")[0], "values too large for "
-                        "double precision (the polynomial coefficients overflow)")
+        raise ref.error(key, f"{dt:g} s does not divide the time span {span:g} s "
+                             "into a whole number of steps")
+
+
+def _trajectory(top: Node, name, unit, dt, times, knots, wrench, source) -> Trajectory:
+    check_steps(top, dt, times[-1] - times[0])
+    traj = Trajectory(name=name, unit=unit, sample_time=dt, times=np.asarray(times),
+                      knots=np.asarray(knots), source=source, tip_wrench=wrench)
+    if not (np.isfinite(traj.knots).all() and np.isfinite(traj.coeffs).all()):
+        field = source["count_field"].split("[")[0].split(".")[0]
+        raise top.error(field, "values too large for double precision (the polynomial "
+                               "coefficients overflow)")
     return traj
 
 
-def load_trajectory(path_or_mapping) -> Trajectory:
-    """A Trajectory from a YAML trajectory spec (path) or an already-parsed mapping."""
-    data, source, _ = read_yaml(path_or_mapping, "trajectory")
-    return trajectory_from_mapping(data, source)
+def load_trajectory(path_or_mapping, joint_names=None) -> Trajectory:
+    """A Trajectory from a YAML trajectory spec (path) or an already-parsed mapping;
+    `joint_names`: the robot's (see `trajectory_from_mapping`)."""
+    data, source, base = read_yaml(path_or_mapping, "trajectory")
+    return trajectory_from_mapping(data, source, base, joint_names)
 
 
 def load_any(path):
     """A robot or a trajectory, told apart by their fields (for `ejnea validate`)."""
     data, source, base = read_yaml(path, "spec")
-    if "joints" in data or any(k in data for k in URDF_ONLY_FIELDS):
+    if "joints" in data and "samples" not in data or any(k in data for k in URDF_ONLY_FIELDS):
         return robot_from_mapping(data, source, base)
-    if any(k in data for k in ("waypoints", "start", "goal", "duration")):
-        return trajectory_from_mapping(data, source)
+    if any(k in data for k in ("waypoints", "samples", "start", "goal", "duration")):
+        return trajectory_from_mapping(data, source, base)
     raise SpecError(source, None, "neither a robot spec (needs 'joints') nor a trajectory spec "
-                                  "(needs 'start'/'goal' or 'waypoints')")
+                                  "(needs 'start'/'goal', 'waypoints' or 'samples')")
+
+
+# ---- writing a trajectory spec -----------------------------------------------------------
+
+def waypoints_text(traj: Trajectory, comment="") -> bytes:
+    """`traj` as a waypoints spec (YAML, one flow mapping per waypoint): every number as
+    repr writes it, the shortest text that reads back as the same double (with '.0'
+    before an exponent, so that YAML 1.1 readers take it for a float as YAML 1.2 ones
+    do), so that loading it gives the same Trajectory, bit for bit."""
+    from .results import format_bytes     # the compiled formatter loads only to write
+    N = traj.N
+    head = "".join(f"# {line}\n" for line in comment.splitlines())
+    head += (f"name: {json.dumps(traj.name)}\nunit: {traj.unit}\nsample_time: "
+             f"{_yaml_float(traj.sample_time)}\nwaypoints:\n")
+    pieces = ["  - {time: ", ", position: ["]
+    for k, field in enumerate(DERIVATIVES):
+        pieces += [", "] * (N - 1) + [f"], {field}: ["]
+    pieces += [", "] * (N - 1) + ["]}\n"]
+    table = np.column_stack([traj.times, traj.knots.reshape(len(traj.times), -1)])
+    text = format_bytes(table, pieces)
+    return head.encode() + _EXPONENT_WITHOUT_DOT.sub(rb"\1.0e", text)
+
+
+_EXPONENT_WITHOUT_DOT = re.compile(rb"(?<![\d.])(\d+)e")
+
+
+def _yaml_float(x) -> str:
+    return _EXPONENT_WITHOUT_DOT.sub(rb"\1.0e", repr(float(x)).encode()).decode()
 
 
 # ---- controller gains --------------------------------------------------------------------
