@@ -174,10 +174,11 @@ def _stamp(path):
     return st.st_mtime_ns, st.st_size
 
 
-def _cached(loader, path):
-    """Parse each spec file once per worker; parse it again if it, or a file it names
-    (a robot's URDF), has changed since (a cluster's workers outlive a batch)."""
-    key = (loader.__name__, os.path.abspath(path))
+def _cached(loader, path, *args):
+    """Parse each spec file once per worker (with these further arguments); parse it
+    again if it, or a file it names (a robot's URDF, a trajectory's samples), has
+    changed since (a cluster's workers outlive a batch)."""
+    key = (loader.__name__, os.path.abspath(path)) + args
     hit = _SPECS.get(key)
     if hit is not None:
         spec, deps = hit
@@ -187,11 +188,11 @@ def _cached(loader, path):
         except OSError:
             pass
     stamp = _stamp(path)
-    spec = loader(path)
+    spec = loader(path, *args)
     deps = [(path, stamp)]
-    extra = getattr(spec, "source", {}).get("urdf")
-    if isinstance(extra, (str, os.PathLike)):
-        deps.append((extra, _stamp(extra)))
+    for extra in (getattr(spec, "source", {}).get(k) for k in ("urdf", "samples")):
+        if isinstance(extra, (str, os.PathLike)):
+            deps.append((extra, _stamp(extra)))
     if len(_SPECS) >= 4096:
         _SPECS.clear()
     _SPECS[key] = (spec, deps)
@@ -215,7 +216,7 @@ def run_job(job: Job) -> JobResult:
         return res
     try:
         robot = _cached(load_robot, job.robot)
-        traj = _cached(load_trajectory, job.trajectory)
+        traj = _cached(load_trajectory, job.trajectory, robot.joint_names)
         with _engine_threads(job.threads):
             s = feedforward_to_file(robot, traj, job.output, job.fmt,
                                     (job.robot, job.trajectory), job.plot_dir,

@@ -13,8 +13,9 @@ import sys
 import click
 
 from ..core.errors import OutputError, SpecError
-from ..core.registry import (CONNECT_TIMEOUT, FIGURE_FORMATS, MAX_STEP, POLES, PROFILES,
-                             RESULT_FORMATS, VERSION)
+from ..core.registry import (BOUNDARIES, CONNECT_TIMEOUT, FIGURE_FORMATS, FIT_BOUNDARY,
+                             FIT_TOLERANCE, MAX_STEP, POLES, PROFILES, RESULT_FORMATS, UNITS,
+                             VERSION)
 from .report import fail as _fail
 
 
@@ -137,6 +138,38 @@ def plot(result, output, fmt, which, robot):
 def validate(files):
     """Check robot and trajectory specs; print a one-line summary of each."""
     _commands().validate(files)
+
+
+@main.command()
+@click.argument("samples")
+@click.option("-o", "--output", required=True, metavar="TRAJ.yaml",
+              help="The waypoints trajectory spec to write.")
+@click.option("--tolerance", type=click.FloatRange(min=0), default=FIT_TOLERANCE,
+              show_default=True, metavar="T",
+              help="Largest |fitted - sampled| position, in --unit (m for prismatic joints); "
+                   "0 passes through every sample.")
+@click.option("--boundary", type=click.Choice(BOUNDARIES), default=FIT_BOUNDARY,
+              show_default=True,
+              help="rest: velocity, acceleration and jerk zero at both ends; free: none.")
+@click.option("--unit", type=click.Choice(UNITS), default=UNITS[0], show_default=True,
+              help="Unit of the revolute joints' positions in SAMPLES.")
+@click.option("--joints", metavar="a,b,c",
+              help="CSV columns or JointState names, in the robot's joint order (default: "
+                   "every column after t; the messages' order).")
+@click.option("--topic", metavar="TOPIC",
+              help="MCAP topic (default: the one topic of a supported type).")
+@click.option("--sample-time", type=click.FloatRange(min=0, min_open=True), metavar="DT",
+              help="Output sample time, s (default: the samples' spacing, if uniform).")
+@reports_errors
+def fit(samples, output, tolerance, boundary, unit, joints, topic, sample_time):
+    """Fit a degree-7 spline to SAMPLES (CSV with a column t, or MCAP with ROS 2
+    JointState or JointTrajectory messages) and write it as a waypoints spec.
+
+    The spec gives the time, position, velocity, acceleration and jerk at every knot
+    (numbers that read back exactly), so `ejnea feedforward ROBOT TRAJ.yaml` computes what
+    a samples trajectory spec with the same settings gives.  Prints the number of knots
+    and the largest residual per joint."""
+    _commands().fit(samples, output, tolerance, boundary, unit, joints, topic, sample_time)
 
 
 @main.command()

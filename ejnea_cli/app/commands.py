@@ -15,8 +15,10 @@ from ..core.errors import OutputError, SpecError
 from ..core.model import Robot
 from ..core.nominal import check_pair
 from ..core.registry import POLES, TRACK
-from ..io.results import output_format, output_target
-from ..io.specs import load_any, load_gains, load_robot, load_trajectory
+from ..core.registry import VERSION
+from ..io.results import atomic_file, output_format, output_target, refuse_inputs
+from ..io.specs import (load_any, load_gains, load_robot, load_trajectory, sampled_trajectory,
+                        waypoints_text)
 from .batch import (Interrupted, job_format, load_manifest, plan, run_batch, summary_table,
                     write_summary)
 from .pipeline import feedforward_to_file, write_result
@@ -25,7 +27,8 @@ from .report import fail as _fail
 
 def feedforward(robot, trajectory, output, fmt, profile, plot_to):
     target = output_target(output, fmt, profile)
-    rob, traj = load_robot(robot), load_trajectory(trajectory)
+    rob = load_robot(robot)
+    traj = load_trajectory(trajectory, rob.joint_names)
     summary = feedforward_to_file(rob, traj, output, target.fmt, (robot, trajectory), plot_to,
                                   profile=target.profile)
     click.echo(f"wrote {output}: {summary.line()}")
@@ -68,6 +71,46 @@ def validate(files):
         sys.exit(1)
 
 
+def fit(samples, output, tolerance, boundary, unit, joints, topic, sample_time):
+    ref = CommandLine(samples)
+    names = [j.strip() for j in joints.split(",")] if joints is not None else None
+    if names is not None and not all(names):
+        raise ref.error("joints", f"expected names separated by commas, got {joints!r}")
+    refuse_inputs(output, [samples])
+    traj = sampled_trajectory(ref, samples, os.path.splitext(os.path.basename(samples))[0],
+                              unit, tolerance, boundary, names, topic, sample_time)
+    with atomic_file(output) as f:
+        f.write(waypoints_text(traj, fit_comment(traj)))
+    click.echo(f"wrote {output}: {fit_line(traj)}")
+
+
+class CommandLine:
+    """Errors about `ejnea fit`'s choices: the samples file, and the option."""
+
+    def __init__(self, samples):
+        self.samples = samples
+
+    def error(self, field, message):
+        root = field.split("[")[0].split(".")[0]
+        return SpecError(self.samples, None if root == "samples" else
+                         "--" + root.replace("_", "-"), message)
+
+
+def fit_line(traj) -> str:
+    """How a fitted trajectory meets its samples, for `fit` and `validate`."""
+    info = traj.source["fit"]
+    how = "interpolated" if info["interpolated"] else f"tolerance {info['tolerance']:g}"
+    worst = " ".join(f"{n} {r:.3g}" for n, r in zip(info["joints"], info["residual"]))
+    return (f"{info['knots']} knots ({how}, boundary {info['boundary']}), t = "
+            f"{traj.times[0]:g}..{traj.times[-1]:g} s every {traj.sample_time:g} s; largest "
+            f"|fitted - sampled| per joint ({traj.unit}, m if prismatic): {worst}")
+
+
+def fit_comment(traj) -> str:
+    return (f"Written by `ejnea fit` (ejnea {VERSION}) from "
+            f"{os.path.basename(traj.source['samples'])}:\n{fit_line(traj)}")
+
+
 def describe(spec, path) -> str:
     if isinstance(spec, Robot):
         n_p = int(spec.prismatic.sum())
@@ -78,7 +121,9 @@ def describe(spec, path) -> str:
     segs = len(spec.times) - 1
     return (f"{path}: ok: trajectory '{spec.name}', {spec.N} joints, {segs} segment"
             f"{'s' if segs > 1 else ''}, t = {t0:g}..{t1:g} s, {spec.num_samples} samples "
-            f"every {spec.sample_time:g} s, unit {spec.unit}")
+            f"every {spec.sample_time:g} s, unit {spec.unit}"
+            + (f"; fitted to {os.path.basename(spec.source['samples'])}: "
+               f"{fit_line(spec).partition('; ')[2]}" if "fit" in spec.source else ""))
 
 
 def batch(manifest, robot, trajectories, output_dir, fmt, profile, workers, scheduler,
@@ -147,7 +192,8 @@ def batch(manifest, robot, trajectories, output_dir, fmt, profile, workers, sche
 
 
 def _tracking_inputs(robot, trajectory, plant):
-    rob, traj = load_robot(robot), load_trajectory(trajectory)
+    rob = load_robot(robot)
+    traj = load_trajectory(trajectory, rob.joint_names)
     check_pair(rob, traj)
     plant_rob = rob
     if plant:

@@ -17,8 +17,8 @@ from ..core.cores import cores, set_cores
 from ..core.model import Robot
 from ..core.nominal import check_pair, feedforward_chunks
 from ..core.registry import CHUNK, FEEDFORWARD
-from ..io.results import (atomic_dir, atomic_file, bag_file_name, is_bag_dir, write_csv,
-                          refuse_inputs, write_mcap, write_mcap_ros2)
+from ..io.results import (atomic_dir, atomic_file, bag_file_name, input_files, is_bag_dir,
+                          refuse_inputs, write_csv, write_mcap, write_mcap_ros2)
 from ..io.ros2 import bag_metadata
 
 
@@ -39,7 +39,7 @@ def feedforward_to_file(robot, traj, output, fmt, attachments=(), plot_dir=None,
     check_pair(robot, traj)
     if plot_dir is not None:        # (write_result refuses an output that is an input)
         refuse_inputs(output, (), [plot_dir])
-        refuse_inputs(plot_dir, _inputs(robot, attachments))
+        refuse_inputs(plot_dir, input_files(robot, traj, attachments))
     summary = Summary(robot)
     chunks = feedforward_chunks(robot, traj)
     if traj.num_samples > CHUNK:            # several chunks: compute the next meanwhile
@@ -63,11 +63,6 @@ def feedforward_to_file(robot, traj, output, fmt, attachments=(), plot_dir=None,
     return summary
 
 
-def _inputs(robot, attachments):
-    """The files a run reads: its specs (attachments) and the robot's URDF."""
-    return list(attachments) + [robot.source.get("urdf")]
-
-
 def _stoppable(chunks, stop):
     for part in chunks:
         if stop():
@@ -86,7 +81,7 @@ def write_result(path, fmt, chunks, robot, traj, attachments=(), kind=FEEDFORWAR
     once everything is written, before the result takes its place; if it fails, the
     result is not written."""
     commit = before_commit or (lambda: None)
-    refuse_inputs(path, _inputs(robot, attachments))
+    refuse_inputs(path, input_files(robot, traj, attachments))
     if profile == "ros2":
         if kind is not FEEDFORWARD or fmt != "mcap":
             raise ValueError("the ros2 profile is for a feedforward result in MCAP")

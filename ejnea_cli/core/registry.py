@@ -115,6 +115,8 @@ POLES = 20.0               # 1/s, the default pole of `track`'s error dynamics
 CONNECT_TIMEOUT = 10.0     # s, to reach a Dask scheduler
 CHUNK = 10_000             # samples computed and written at a time
 
+UNITS = ("rad", "deg")     # of a trajectory's revolute joints (spec `unit`, `fit --unit`)
+
 # fitting samples (a samples trajectory spec's `fit`, and `ejnea fit`): the boundaries of
 # the septic spline (see core/spline.py) and the defaults
 BOUNDARIES = ("rest", "free")

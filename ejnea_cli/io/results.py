@@ -28,6 +28,7 @@ from ..core.registry import (FEEDFORWARD, JOINT_STATES, PROFILES, RESULT_FORMATS
                              ROS2_ARRAYS, ROS2_JOINT_STATES, TRACK, VERSION, column_names,
                              kind_of, ros2_array_topic)
 from .compiled import format_kernel
+from .samples import MEDIA_TYPES, samples_format
 from .ros2 import (CHANNEL_METADATA, FLOAT64_MULTI_ARRAY, JOINT_STATE, JOINT_STATE_MSGDEF, MSGDEFS,
                    BagInfo, Frame, float64_multi_array_template, joint_state_messages,
                    joint_state_template, stamps)
@@ -332,6 +333,9 @@ def metadata(robot, traj, kind=FEEDFORWARD, extra=None) -> dict:
             "joint_types": json.dumps(["prismatic" if p else "revolute" for p in robot.prismatic]),
             "units": json.dumps(units(robot, kind)),
             "samples": str(traj.num_samples), "sample_time": repr(traj.sample_time)}
+    if "samples" in traj.source:     # a trajectory fitted to samples: which, and how well
+        meta["samples_file"] = Path(traj.source["samples"]).name
+        meta["fit"] = json.dumps(traj.source["fit"])
     meta.update({k: str(v) for k, v in (extra or {}).items()})
     return meta
 
@@ -384,7 +388,7 @@ def write_mcap(f, chunks, robot, traj, attachments=(), kind=FEEDFORWARD, extra=N
             lo = hi
         seq += T
     w.add_metadata("ejnea", metadata(robot, traj, kind, extra))
-    _attach_inputs(w, robot, attachments)
+    _attach_inputs(w, robot, traj, attachments)
     w.finish()
 
 
@@ -396,16 +400,30 @@ def _writer(f, profile):
     return w
 
 
-def _attach_inputs(w, robot, attachments):
-    """Attach the input files (the specs, and the robot's URDF if any)."""
-    urdf = robot.source.get("urdf")
-    for path in list(attachments) + ([urdf] if urdf else []):
-        if isinstance(path, (str, os.PathLike)):
-            p = Path(path)
-            kind = "application/xml" if p.suffix.lower() in (".urdf", ".xml") else "application/yaml"
-            stamp = p.stat().st_mtime_ns       # the file's own time: reruns give the same bytes
-            w.add_attachment(create_time=stamp, log_time=stamp, name=p.name, media_type=kind,
-                             data=p.read_bytes())
+def input_files(robot, traj, attachments=()) -> list:
+    """The files a run reads: its specs (`attachments`), the robot's URDF and the
+    trajectory's samples, those that there are."""
+    named = [robot.source.get("urdf"), traj.source.get("samples") if traj is not None else None]
+    return [p for p in list(attachments) + named if isinstance(p, (str, os.PathLike))]
+
+
+def _media_type(p: Path) -> str:
+    ext = p.suffix.lower()
+    if ext in (".urdf", ".xml"):
+        return "application/xml"
+    if ext in (".yaml", ".yml"):
+        return "application/yaml"
+    return MEDIA_TYPES.get(samples_format(p), "application/yaml")
+
+
+def _attach_inputs(w, robot, traj, attachments):
+    """Attach the input files (the specs, the robot's URDF and the trajectory's samples,
+    if any)."""
+    for path in input_files(robot, traj, attachments):
+        p = Path(path)
+        stamp = p.stat().st_mtime_ns       # the file's own time: reruns give the same bytes
+        w.add_attachment(create_time=stamp, log_time=stamp, name=p.name,
+                         media_type=_media_type(p), data=p.read_bytes())
 
 
 def ros2_topics(names):
@@ -454,7 +472,7 @@ def write_mcap_ros2(f, chunks, robot, traj, attachments=()) -> BagInfo:
         end = int(ns[-1])
         seq += T
     w.add_metadata("ejnea", metadata(robot, traj, FEEDFORWARD, {"profile": "ros2"}))
-    _attach_inputs(w, robot, attachments)
+    _attach_inputs(w, robot, traj, attachments)
     w.finish()
     return BagInfo(tuple((topic, msgtype) for topic, msgtype, _ in topics), seq,
                    start or 0, end)

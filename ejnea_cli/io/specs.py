@@ -21,7 +21,7 @@ from ..core.control import Gains
 from ..core.errors import SpecError
 from ..core.model import (DEFAULT_GRAVITY, PRISMATIC, REVOLUTE, Robot, from_dh, inertia_problem,
                           with_payload)
-from ..core.registry import BOUNDARIES, FIT_BOUNDARY, FIT_TOLERANCE
+from ..core.registry import BOUNDARIES, FIT_BOUNDARY, FIT_TOLERANCE, UNITS
 from ..core.trajectory import Trajectory
 from . import urdf as urdf_mod
 from .samples import Samples, read_samples
@@ -492,7 +492,6 @@ WAYPOINT_FIELDS = ("time", "position", "velocity", "acceleration", "jerk")
 DERIVATIVES = ("velocity", "acceleration", "jerk")
 FIT_FIELDS = ("tolerance", "boundary")
 FIT_DEFAULTS = {"tolerance": FIT_TOLERANCE, "boundary": FIT_BOUNDARY}
-UNITS = ("rad", "deg")
 MAX_SAMPLES = 1e9
 # the three forms, told apart by the field that only one has (rest to rest: none)
 FORM_FIELDS = {"waypoints": ("start", "goal", "duration", "samples"),
@@ -519,22 +518,21 @@ def trajectory_from_mapping(data, source, base_dir=None, joint_names=None) -> Tr
         top.check_keys(REST_FIELDS, ("duration", "sample_time", "start", "goal"))
     name = top.string("name") if "name" in data else Path(source).stem
     unit = _unit(top)
-    extra = {}
     if form == "samples":
         base = Path.cwd() if base_dir is None else Path(base_dir)
-        fitted, dt, extra = _sampled(top, base, joint_names)
-        times, knots, count_field = fitted.times, fitted.knots, extra["count_field"]
-    else:
-        dt = top.number("sample_time", positive=True)
-        times, knots, count_field = _waypoints(top) if form == "waypoints" else _rest(top)
+        return sampled_trajectory(top, base / top.string("samples"), name, unit,
+                                  wrench=_wrench(top), joint_names=joint_names,
+                                  source={"file": source}, **_sampling(top))
+    dt = top.number("sample_time", positive=True)
+    times, knots, count_field = _waypoints(top) if form == "waypoints" else _rest(top)
     return _trajectory(top, name, unit, dt, times, knots, _wrench(top),
-                       {"file": source, "count_field": count_field, **extra})
+                       {"file": source, "count_field": count_field})
 
 
 def _unit(top: Node) -> str:
     unit = top.data.get("unit", "rad")
     if unit not in UNITS:
-        raise top.error("unit", f"unknown unit {unit!r} (valid: rad, deg)")
+        raise top.error("unit", f"unknown unit {unit!r} (valid: {', '.join(UNITS)})")
     return unit
 
 
@@ -585,30 +583,41 @@ def _waypoints(top: Node):
     return times, knots, "waypoints[0].position"
 
 
-def _sampled(top: Node, base: Path, joint_names):
-    """The samples form: (Fit, sample time, source entries)."""
-    joints = None
+def _sampling(top: Node) -> dict:
+    """The samples form's fields besides `samples`: joints, topic, fit, sample_time."""
+    out = {"tolerance": FIT_TOLERANCE, "boundary": FIT_BOUNDARY}
     if "joints" in top.data:
-        joints = [j.data for j in top.list("joints")]
-        for i, j in enumerate(joints):
-            Node(joints, top.source, "joints").string(i)
-    topic = top.string("topic") if "topic" in top.data else None
-    settings = dict(FIT_DEFAULTS)
+        joints = top.list("joints")
+        out["joints"] = [Node(top.data["joints"], top.source, "joints").string(i)
+                         for i in range(len(joints))]
+    if "topic" in top.data:
+        out["topic"] = top.string("topic")
     if "fit" in top.data:
-        fit_node = top.child("fit")
-        fit_node.check_keys(FIT_FIELDS)
-        if "tolerance" in fit_node.data:
-            settings["tolerance"] = fit_node.number("tolerance", nonneg=True)
-        if "boundary" in fit_node.data:
-            settings["boundary"] = _boundary(fit_node, fit_node.data["boundary"])
-    dt = top.number("sample_time", positive=True) if "sample_time" in top.data else None
-    path = base / top.string("samples")
-    samples = read_samples(path, top, joints, topic, joint_names)
-    fitted, dt = fit_samples(samples, top, settings["tolerance"], settings["boundary"], dt)
-    return fitted, dt, {"samples": str(path), "count_field": "joints" if joints else "samples",
-                        "fit": {**settings, "residual": fitted.residual.tolist(),
-                                "interpolated": fitted.interpolated,
-                                "joints": list(samples.names)}}
+        fit = top.child("fit")
+        fit.check_keys(FIT_FIELDS)
+        if "tolerance" in fit.data:
+            out["tolerance"] = fit.number("tolerance", nonneg=True)
+        if "boundary" in fit.data:
+            out["boundary"] = _boundary(fit, fit.data["boundary"])
+    if "sample_time" in top.data:
+        out["sample_time"] = top.number("sample_time", positive=True)
+    return out
+
+
+def sampled_trajectory(ref, path, name, unit, tolerance=FIT_TOLERANCE, boundary=FIT_BOUNDARY,
+                       joints=None, topic=None, sample_time=None, joint_names=None,
+                       wrench=None, source=None) -> Trajectory:
+    """The septic spline of the samples in `path` (CSV or MCAP, see `samples`) as a
+    Trajectory: what a samples spec gives and what `ejnea fit` writes.  `ref` names the
+    fields in errors (a spec's Node, or the command line's options); `source` the spec."""
+    samples = read_samples(path, ref, joints, topic, joint_names)
+    fitted, dt = fit_samples(samples, ref, tolerance, boundary, sample_time)
+    info = {"tolerance": tolerance, "boundary": boundary, "joints": list(samples.names),
+            "knots": len(fitted.times), "interpolated": fitted.interpolated,
+            "residual": fitted.residual.tolist()}
+    source = {**(source or {"file": str(path)}), "samples": str(path),
+              "count_field": "joints" if joints else "samples", "fit": info}
+    return _trajectory(ref, name, unit, dt, fitted.times, fitted.knots, wrench, source)
 
 
 def _boundary(node: Node, value, key="boundary") -> str:
@@ -669,13 +678,15 @@ def check_steps(ref, dt, span, key="sample_time"):
                              "into a whole number of steps")
 
 
-def _trajectory(top: Node, name, unit, dt, times, knots, wrench, source) -> Trajectory:
-    check_steps(top, dt, times[-1] - times[0])
+def _trajectory(ref, name, unit, dt, times, knots, wrench, source) -> Trajectory:
+    """The Trajectory, once its sample time divides its span and its numbers are finite;
+    `ref` names the fields in errors."""
+    check_steps(ref, dt, times[-1] - times[0])
     traj = Trajectory(name=name, unit=unit, sample_time=dt, times=np.asarray(times),
                       knots=np.asarray(knots), source=source, tip_wrench=wrench)
     if not (np.isfinite(traj.knots).all() and np.isfinite(traj.coeffs).all()):
         field = source["count_field"].split("[")[0].split(".")[0]
-        raise top.error(field, "values too large for double precision (the polynomial "
+        raise ref.error(field, "values too large for double precision (the polynomial "
                                "coefficients overflow)")
     return traj
 
