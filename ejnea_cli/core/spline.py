@@ -108,8 +108,8 @@ def _within(t, y, tolerance, rest) -> BSpline | None:
     span that still misses can no longer be halved (the caller then interpolates)."""
     breaks = np.array([t[0], t[-1]])
     while True:
-        spline = _least_squares(t, y, breaks, rest)
-        miss = np.abs(spline(t) - y).max(axis=1) > tolerance            # (n,)
+        spline, fitted = _least_squares(t, y, breaks, rest)
+        miss = np.abs(fitted - y).max(axis=1) > tolerance               # (n,)
         if not miss.any():
             return spline
         span = np.clip(np.searchsorted(breaks, t, side="right") - 1, 0, len(breaks) - 2)
@@ -127,9 +127,10 @@ def _clamped(breaks) -> np.ndarray:
     return np.concatenate([np.full(K, breaks[0]), breaks, np.full(K, breaks[-1])])
 
 
-def _least_squares(t, y, breaks, rest) -> BSpline:
+def _least_squares(t, y, breaks, rest):
     """min sum |s(t_i) - y_i|^2 over septic splines s with these breakpoints; with `rest`
-    over those whose first four and last four coefficients are equal (c = P c')."""
+    over those whose first four and last four coefficients are equal (c = P c').
+    Returns s and s(t) (n, N)."""
     knots = _clamped(breaks)
     B = BSpline.design_matrix(t, knots, K)                   # (n, m) sparse, K+1 per row
     m = B.shape[1]
@@ -137,7 +138,7 @@ def _least_squares(t, y, breaks, rest) -> BSpline:
     A = csr_array((B.data, tie[B.indices], B.indptr), shape=(B.shape[0], tie[-1] + 1))  # B P
     normal = csc_array(A.T.tocsr() @ A)                       # banded, bandwidth K
     c = splu(normal, permc_spec="NATURAL").solve(np.asarray(A.T @ y))
-    return BSpline(knots, c[tie], K)
+    return BSpline(knots, c[tie], K), A @ c
 
 
 def _tied_ends(m) -> np.ndarray:
