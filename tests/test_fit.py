@@ -344,3 +344,39 @@ def test_the_output_may_not_overwrite_the_samples(specs):
     r = run("fit", samples, "-o", samples)
     assert r.exit_code == 1 and "is an input of this run" in r.stderr
     assert samples.read_bytes() == before
+
+
+# ---- the README ------------------------------------------------------------------------
+
+def test_readme_fit_example_runs_as_written(tmp_path, monkeypatch):
+    """The bash block of the README's "Trajectories from samples" section, line by line
+    in a copy of the bundled specs (each `ejnea` line through click's runner, `cmp` as a
+    byte comparison): the samples spec, `ejnea fit` and its output give the same bytes,
+    and the figures the README quotes."""
+    import re
+    import shlex
+
+    text = (ROOT / "README.md").read_text()
+    start = text.index("\n## Trajectories from samples: `ejnea fit`\n")
+    section = text[start:text.find("\n## ", start + 1)]
+    (code,) = re.findall(r"```bash\n(.*?)```", section, re.S)
+    shutil.copytree(ROOT / "robots", tmp_path / "robots")
+    shutil.copytree(ROOT / "trajectories", tmp_path / "trajectories")
+    monkeypatch.chdir(tmp_path)
+    out = []
+    for line in code.splitlines():
+        words = shlex.split(line, comments=True)
+        if words[0] == "ejnea":
+            r = run(*words[1:])
+            assert r.exit_code == 0, (line, r.output)
+            out.append(r.stdout)
+        else:
+            assert words[0] == "cmp", line
+            assert Path(words[1]).read_bytes() == Path(words[2]).read_bytes(), line
+    stdout = "".join(out)
+    assert "wrote fitted.yaml: 401 knots (interpolated, boundary rest)" in stdout
+    quoted = "largest |phi| 2.61 deg, peak |tau| 49.87, largest |tau - tau_rigid| 1.41 % of peak"
+    assert stdout.count(quoted) == 3, stdout
+    a, b = read_table(tmp_path / "sampled.csv"), read_table(tmp_path / "analytic.csv")
+    tau = slice(1 + 5 * 7, 1 + 6 * 7)
+    assert np.abs(a[:, tau] - b[:, tau]).max() <= 1e-7 * np.abs(b[:, tau]).max()   # "4e-8"
