@@ -163,8 +163,8 @@ def _read_mcap(data: bytes, path, ref, joints, topic, robot_joints) -> Samples:
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
-    reader = make_reader(io.BytesIO(data), decoder_factories=[DecoderFactory()])
     try:
+        reader = make_reader(io.BytesIO(data), decoder_factories=[DecoderFactory()])
         types = _topic_types(reader)
         topic = _chosen_topic(types, topic, path, ref)
         messages = [m for _, _, _, m in reader.iter_decoded_messages(topics=[topic])]
