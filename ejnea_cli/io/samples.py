@@ -54,6 +54,9 @@ def read_samples(path, ref, joints=None, topic=None, robot_joints=None) -> Sampl
                                    f"'{Path(path).suffix}' (valid: .csv, .mcap)")
     if topic is not None and fmt != "mcap":
         raise ref.error("topic", "only for MCAP samples")
+    for i, j in enumerate(joints or ()):
+        if j in joints[:i]:
+            raise ref.error(f"joints[{i}]", f"{j!r} is named twice")
     try:
         with open(path, "rb") as f:
             data = f.read()

@@ -587,9 +587,9 @@ def _sampling(top: Node) -> dict:
     """The samples form's fields besides `samples`: joints, topic, fit, sample_time."""
     out = {"tolerance": FIT_TOLERANCE, "boundary": FIT_BOUNDARY}
     if "joints" in top.data:
-        joints = top.list("joints")
-        out["joints"] = [Node(top.data["joints"], top.source, "joints").string(i)
-                         for i in range(len(joints))]
+        top.list("joints")                                   # a list, not empty
+        names = Node(top.data["joints"], top.source, "joints")
+        out["joints"] = [names.string(i) for i in range(len(names.data))]
     if "topic" in top.data:
         out["topic"] = top.string("topic")
     if "fit" in top.data:
@@ -620,9 +620,9 @@ def sampled_trajectory(ref, path, name, unit, tolerance=FIT_TOLERANCE, boundary=
     return _trajectory(ref, name, unit, dt, fitted.times, fitted.knots, wrench, source)
 
 
-def _boundary(node: Node, value, key="boundary") -> str:
+def _boundary(node: Node, value) -> str:
     if value not in BOUNDARIES:
-        raise node.error(key, f"unknown boundary {value!r} (valid: {', '.join(BOUNDARIES)})")
+        raise node.error("boundary", f"unknown boundary {value!r} (valid: {', '.join(BOUNDARIES)})")
     return value
 
 
