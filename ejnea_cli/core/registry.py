@@ -116,3 +116,11 @@ POLES = 20.0               # 1/s, the default pole of `track`'s error dynamics
 POLES_RANGE = (1e-3, 1e4)  # 1/s, --poles: P^4 stays a normal double, P h stays small
 CONNECT_TIMEOUT = 10.0     # s, to reach a Dask scheduler
 CHUNK = 10_000             # samples computed and written at a time
+
+UNITS = ("rad", "deg")     # of a trajectory's revolute joints (spec `unit`, `fit --unit`)
+
+# fitting samples (a samples trajectory spec's `fit`, and `ejnea fit`): the boundaries of
+# the septic spline (see core/spline.py) and the defaults
+BOUNDARIES = ("rest", "free")
+FIT_TOLERANCE = 0.0        # 0: through every sample
+FIT_BOUNDARY = "free"

@@ -11,6 +11,7 @@ import os
 import stat
 
 MAX_INPUT_BYTES = 64 * 2**20     # a spec or URDF file (documented in the README)
+MAX_SAMPLES_BYTES = 2**30        # a samples file (CSV or MCAP) of a trajectory spec
 
 _KINDS = ((stat.S_ISFIFO, "a FIFO"),
           (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
@@ -21,7 +22,7 @@ class NotARegularFile(OSError):
     """The input is not a regular file of bounded size."""
 
 
-def read_input(path, limit=MAX_INPUT_BYTES) -> bytes:
+def read_input(path, limit=MAX_INPUT_BYTES, what="a spec or URDF file") -> bytes:
     """The bytes of the regular file `path`, at most `limit` of them."""
     fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)     # a FIFO: do not wait for a writer
     try:
@@ -38,5 +39,5 @@ def read_input(path, limit=MAX_INPUT_BYTES) -> bytes:
         data = f.read(limit + 1)
     if len(data) > limit:
         raise NotARegularFile(errno.EFBIG, f"larger than {limit // 2**20} MB, the limit for "
-                                           "a spec or URDF file", str(path))
+                                           f"{what}", str(path))
     return data
