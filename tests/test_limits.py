@@ -266,8 +266,13 @@ def check_answer(robot, original, written_path, margin=0.0):
     assert abs(s * span / original.sample_time - round(s * span / original.sample_time)) < 1e-9
     mine = scaled(original, s)
     t = written.sample_times()
-    for a, b in zip(written.evaluate(t), mine.evaluate(t)):
-        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9 * np.abs(b).max())
+    # off the knots (for samples every sample is one), where the snap may jump; the jerk
+    # and snap of pieces 0.01 s long are ill-conditioned in the knots (the knots' last
+    # bits, scaled here and there, move them by 3e-9 and 2e-6 of their peaks)
+    between = 0.5 * (t[1:] + t[:-1])
+    for k, (a, b) in enumerate(zip(written.evaluate(between), mine.evaluate(between))):
+        tol = (1e-9, 1e-9, 1e-9, 1e-7, 1e-5)[k]
+        np.testing.assert_allclose(a, b, rtol=tol, atol=tol * np.abs(b).max())
     assert worst_direct(robot, mine, t) <= 1 - margin
     faster = scaled(original, s / 1.01)
     assert worst_direct(robot, faster, np.linspace(faster.times[0], faster.times[-1], 4001)) > 1 - margin
@@ -491,8 +496,12 @@ def test_readme_limits_section_runs_as_written(tmp_path):
     assert "limits exceeded: panda_joint4 q" in printed[3]      # validate's pair line
 
 
-def test_retime_refuses_a_form_it_cannot_write():
-    from ejnea_cli.io.specs import retimed_spec
-    traj = ej.load_trajectory(LWR_TRAJ)
-    with pytest.raises(ej.SpecError, match="retime writes rest-to-rest and waypoints specs only"):
-        retimed_spec({"sample_time": 0.01, "samples": []}, traj, "s.yaml")
+def test_retime_of_samples_writes_the_waypoints_of_the_scaled_fit(tmp_path):
+    """A samples spec: the answer is the scaled fit, written as waypoints, checked like the
+    others (feasible at s, infeasible 1 % faster, by tau_d computed here)."""
+    samples = ROOT / "trajectories" / "sampled_lwr.yaml"
+    out, stdout = retimed(tmp_path, LWR, samples)
+    assert "waypoints" in yaml.safe_load(out.read_text())
+    s = check_answer(ej.load_robot(LWR), ej.load_trajectory(samples), out)
+    bound = 35 / 16 * 200 / 4 / 110          # its j1 speed, as for the polynomial it samples
+    assert bound * 0.999 <= s <= bound * 1.005 + 0.01 / 4 and f"s = {s:.4g}" in stdout

@@ -17,8 +17,8 @@ from ..core.model import Robot
 from ..core.nominal import check_at_rest, check_pair, feedforward_chunks
 from ..core.registry import POLES, POLES_RANGE, TRACK, VERSION
 from ..io.results import atomic_file, output_format, output_target, refuse_inputs
-from ..io.specs import (dump_spec, load_any, load_gains, load_robot, load_trajectory,
-                        read_yaml, retimed_spec, sampled_trajectory, trajectory_from_mapping,
+from ..io.specs import (load_any, load_gains, load_robot, load_trajectory,
+                        read_yaml, retimed_text, sampled_trajectory, trajectory_from_mapping,
                         waypoints_text)
 from . import stops
 from .batch import (Interrupted, job_format, load_manifest, plan, run_batch, summary_table,
@@ -49,18 +49,16 @@ def retime(robot, trajectory, output, margin):
     if not 0.0 <= margin < 1.0:
         raise click.BadParameter(f"must be in [0, 1), got {margin:g}", param_hint="--margin")
     rob = load_robot(robot)
-    data, source, _ = read_yaml(trajectory, "trajectory")
-    traj = trajectory_from_mapping(data, source)
-    refuse_inputs(output, [robot, trajectory, rob.source.get("urdf")])
-    retimed_spec(data, traj, source)        # a form it cannot write fails before the search
+    data, source, base = read_yaml(trajectory, "trajectory")
+    traj = trajectory_from_mapping(data, source, base, rob.joint_names)
+    refuse_inputs(output, [robot, trajectory, rob.source.get("urdf"), traj.source.get("samples")])
     res = limits_mod.retime(rob, traj, margin)
-    spec = retimed_spec(data, res.trajectory, source)
     span = traj.times[-1] - traj.times[0]
     held = f" with margin {margin:g}" if margin else ""
     header = (f"{os.path.basename(trajectory)} retimed by ejnea {VERSION} for robot "
               f"'{rob.name}'{held}: every time x {res.s:.6g}")
     with atomic_file(output) as f:
-        f.write(dump_spec(spec, header).encode("utf-8"))
+        f.write(retimed_text(data, res.trajectory, header))
     click.echo(f"wrote {output}: s = {res.s:.4g}, duration {span * res.s:.6g} s (was "
                f"{span:g} s); binding: {res.binding.binding_text()}")
 

@@ -885,7 +885,12 @@ def waypoints_text(traj: Trajectory, comment="") -> bytes:
     N = traj.N
     head = "".join(f"# {line}\n" for line in comment.splitlines())
     head += (f"name: {json.dumps(traj.name)}\nunit: {traj.unit}\nsample_time: "
-             f"{_yaml_float(traj.sample_time)}\nwaypoints:\n")
+             f"{_yaml_float(traj.sample_time)}\n")
+    if traj.tip_wrench is not None:
+        force, moment = ([_yaml_float(x) for x in part] for part in np.split(traj.tip_wrench, 2))
+        head += (f"tip_wrench: {{force: [{', '.join(force)}], moment: "
+                 f"[{', '.join(moment)}]}}\n")
+    head += "waypoints:\n"
     pieces = ["  - {time: ", ", position: ["]
     for k, field in enumerate(DERIVATIVES):
         pieces += [", "] * (N - 1) + [f"], {field}: ["]
@@ -902,11 +907,15 @@ def _yaml_float(x) -> str:
     return _EXPONENT_WITHOUT_DOT.sub(rb"\1.0e", repr(float(x)).encode()).decode()
 
 
-def retimed_spec(data, scaled: Trajectory, source) -> dict:
+def retimed_text(data, scaled: Trajectory, header="") -> bytes:
     """The trajectory spec `data` (the mapping a trajectory was loaded from) rewritten for
-    `scaled`, that motion with its times scaled (`limits.time_scaled`): rest-to-rest gets
-    the new duration; waypoints their new times and derivatives (those written; the
-    others stay 0).  Everything else stays as written."""
+    `scaled`, that motion with its times scaled (`limits.time_scaled`), `header` as
+    comment lines: rest-to-rest gets the new duration; waypoints (plain or smooth) their
+    new times and the derivatives written (the others stay 0; a smooth spline through
+    scaled times is the scaled spline); a samples spec becomes the waypoints spec of its
+    scaled fit (`waypoints_text`).  Everything else stays as written."""
+    if "samples" in data:
+        return waypoints_text(scaled, header)
     out = dict(data)
     if "waypoints" in data:
         out["waypoints"] = []
@@ -916,11 +925,9 @@ def retimed_spec(data, scaled: Trajectory, source) -> dict:
                 if key in w:
                     w[key] = [float(x) for x in scaled.knots[i, k]]
             out["waypoints"].append(w)
-    elif "duration" in data:
+    else:
         out["duration"] = _short(scaled.times[-1] - scaled.times[0])
-    else:          # a trajectory form without a writer here (e.g. sampled motions)
-        raise SpecError(source, None, "retime writes rest-to-rest and waypoints specs only")
-    return out
+    return dump_spec(out, header).encode("utf-8")
 
 
 def _short(t) -> float:
