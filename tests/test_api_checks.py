@@ -86,6 +86,13 @@ def test_the_other_functions_check_their_arguments(lwr):
     L, D = ldl(np.eye(3))
     with pytest.raises(ValueError, match=r"^L, D, b: expected shapes"):
         ldl_solve(L, D, np.ones(4))
+    for singular in (np.zeros((3, 3)), [[1.0, 2.0], [2.0, 1.0]], np.ones((2, 3, 3))):
+        with pytest.raises(ValueError, match=r"^A: not positive definite"):
+            ldl(singular)                 # was a ZeroDivisionError, or a negative pivot
+    with pytest.raises(ValueError, match=r"^A: not symmetric"):
+        ldl([[1.0, 0.5], [0.0, 1.0]])
+    with pytest.raises(ValueError, match=r"^D: holds a zero pivot"):
+        ldl_solve(L, np.array([1.0, 0.0, 1.0]), np.ones(3))
     with pytest.raises(ValueError, match=r"^dq: expected shape \(3, 7\) like q, got \(2, 7\)"):
         ej.motor_layer(lwr, np.zeros((3, 7)), np.zeros((2, 7)), *np.zeros((4, 3, 7)))
     with pytest.raises(ValueError, match=r"^tip_wrench: expected shape \(6,\)"):

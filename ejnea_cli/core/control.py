@@ -53,8 +53,17 @@ def ldl(A):
     """(L, D) with A = L diag(D) L^T; A (N, N) or (T, N, N), symmetric positive definite."""
     A = _square("A", A)
     A3 = A.reshape((-1,) + A.shape[-2:])
+    scale = np.abs(A3).max(axis=(1, 2), keepdims=True)
+    if not np.all(np.abs(A3 - A3.transpose(0, 2, 1)) <= 1e-12 * scale):
+        raise ValueError("A: not symmetric")
     L, D = np.zeros_like(A3), np.zeros(A3.shape[:2])
-    ldl_kernel(A3, L, D)
+    try:
+        ldl_kernel(A3, L, D)
+        positive = np.all(D > 0)
+    except ZeroDivisionError:              # a zero pivot
+        positive = False
+    if not positive:
+        raise ValueError("A: not positive definite (a pivot of L D L^T is not > 0)")
     return (L[0], D[0]) if A.ndim == 2 else (L, D)
 
 
@@ -65,6 +74,8 @@ def ldl_solve(L, D, b):
     if D.shape != L.shape[:-1] or b.shape != D.shape:
         raise ValueError(f"L, D, b: expected shapes (N, N), (N,), (N,) or (T, N, N), (T, N), "
                          f"(T, N), got {L.shape}, {D.shape}, {b.shape}")
+    if not np.all(D != 0):
+        raise ValueError("D: holds a zero pivot")
     single = b.ndim == 1
     L3, D2, b2 = (L[None], D[None], b[None]) if single else (L, D, b)
     x = np.empty_like(b2)
