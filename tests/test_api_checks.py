@@ -126,3 +126,15 @@ def test_the_packed_model_unpacks_to_the_robot_constants(rng):
         assert np.array_equal(np.asarray(getattr(m, name)), want), name
     qs = random_motion(rng, 5, 3)
     assert np.isfinite(ej.ejnea(robot, *qs)).all()
+
+
+def test_finite_inputs_too_large_are_refused_not_answered_with_nan(lwr):
+    """1e200 rad/s squared overflows: a ValueError saying so, never an inf or a nan."""
+    big = [np.full(7, 1e200)] + [np.zeros(7)] * 4
+    big[1] = np.full(7, 1e200)
+    for call in (lambda: ej.ejnea(lwr, *big), lambda: ej.ejnea(lwr, *(np.tile(x, (40, 1)) for x in big)),
+                 lambda: ej.elastic_torques(lwr, *big), lambda: ej.rigid_torque(lwr, *big[:3])):
+        with pytest.raises(ValueError, match=r"not finite: the inputs are too large for double"):
+            call()
+    with pytest.raises(ValueError, match=r"^tau_e: not finite: the inputs are too large"):
+        ej.spring_torque(lwr, np.full(7, 1e306))       # K phi beyond 1.8e308

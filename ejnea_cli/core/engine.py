@@ -61,6 +61,16 @@ def finite(name, a) -> np.ndarray:
     return a
 
 
+OVERFLOW = "{}: not finite: the inputs are too large for double precision"
+
+
+def finite_result(name, a) -> np.ndarray:
+    """A result computed from finite inputs must be finite: else they were too large."""
+    if not np.isfinite(a).all():
+        raise ValueError(OVERFLOW.format(name))
+    return a
+
+
 _NO_WRENCH = np.zeros(6)
 
 
@@ -99,7 +109,8 @@ def tau_e_derivatives(robot: Robot, qs, tip_wrench=None, threads=None) -> np.nda
     if not np.isfinite(Q).all():
         for name, a in zip(MOTION, arrays):
             finite(name, a)                     # names the argument
-    return _tau_e(robot, Q, tip_wrench_in_last_joint(robot, tip_wrench), threads)
+    out = _tau_e(robot, Q, tip_wrench_in_last_joint(robot, tip_wrench), threads)
+    return finite_result("tau_e", out)
 
 
 def _tau_e(robot: Robot, Q, wrench, threads=None) -> np.ndarray:
@@ -139,6 +150,7 @@ def spring_torque(robot: Robot, phi) -> np.ndarray:
     (p,), single = series(robot, ("phi",), (phi,))
     out = np.empty_like(p)
     spring_kernel(robot.model, finite("phi", p), out)
+    finite_result("tau_e", out)
     return out[0] if single else out
 
 
@@ -150,7 +162,8 @@ def motor_side(robot: Robot, q, dq, ddq, tau_e, dtau_e, ddtau_e):
     arrays, single = series(robot, names, (q, dq, ddq, tau_e, dtau_e, ddtau_e))
     for name, a in zip(names, arrays):
         finite(name, a)
-    return tuple(x[0] if single else x for x in _motor_side(robot, *arrays))
+    out = finite_result("theta_m", _motor_side(robot, *arrays))
+    return tuple(x[0] if single else x for x in out)
 
 
 def _motor_side(robot: Robot, *arrays) -> np.ndarray:
@@ -177,6 +190,8 @@ def ejnea(robot: Robot, q, dq, ddq, d3q, d4q, tip_wrench=None) -> np.ndarray:
         bad = on_all_cores([partial(ejnea_kernel, robot.model, wrench, *(x[a:b] for x in qs),
                                     tau[a:b]) for a, b in _parts(T)])
     for k in bad:
+        if k == len(MOTION):
+            raise ValueError(OVERFLOW.format("tau"))
         if k >= 0:
             finite(MOTION[k], qs[k])              # names the argument
     return tau[0] if single else tau
@@ -191,5 +206,7 @@ def rigid_from_tau_e(robot: Robot, tau_e, dq, ddq) -> np.ndarray:
 def rigid_torque(robot: Robot, q, dq, ddq, tip_wrench=None) -> np.ndarray:
     """tau_r = RNEA(q, q', q'') = (M(q) + B) q'' + n(q, q') + F q' (seed 2)."""
     (q, dq, ddq), single = series(robot, MOTION[:3], (q, dq, ddq))
-    tau = rigid_from_tau_e(robot, tau_e_derivatives(robot, (q, dq, ddq), tip_wrench)[0], dq, ddq)
+    tau_e = tau_e_derivatives(robot, (q, dq, ddq), tip_wrench)[0]
+    with np.errstate(over="ignore", invalid="ignore"):
+        tau = finite_result("tau", rigid_from_tau_e(robot, tau_e, dq, ddq))
     return tau[0] if single else tau

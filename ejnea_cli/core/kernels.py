@@ -566,7 +566,7 @@ def ejnea_kernel(packed, wrench, q, dq, ddq, d3q, d4q, tau):
     STRETCH samples at a time (their recursion inputs and outputs stay in the cache); a
     single sample (T = 1) goes through blocks of one lane.  Returns -1, or the index
     0..4 of an input that holds a value that is not finite (tau is then not
-    computed)."""
+    computed), or 5 when tau overflows (finite inputs too large)."""
     T, N = q.shape
     model = unpack(packed)
     B, F, K, ks = model.B, model.F, model.K, model.spring
@@ -593,4 +593,7 @@ def ejnea_kernel(packed, wrench, q, dq, ddq, d3q, d4q, tau):
                 tau[lo + t, i] = _motor(B[i], F[i], K[i], ks[i], q[lo + t, i], dq[lo + t, i],
                                         ddq[lo + t, i], e[t, i, 0], e[t, i, 1],
                                         e[t, i, 2])[3]                          # (42)-(43)
+                probe += tau[lo + t, i] * 0.0
+        if probe != 0.0:
+            return 5
     return -1
