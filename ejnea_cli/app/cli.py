@@ -14,8 +14,9 @@ import warnings
 import click
 
 from ..core.errors import OutputError, SpecError
-from ..core.registry import (BOUNDARIES, CONNECT_TIMEOUT, FIGURE_FORMATS, FIT_BOUNDARY,
-                             FIT_TOLERANCE, MAX_STEP, POLES, PROFILES, RESULT_FORMATS, UNITS,
+from ..core.registry import (BOUNDARIES, CONNECT_TIMEOUT, CONTROLLERS, FIGURE_FORMATS,
+                             FIT_BOUNDARY, FIT_TOLERANCE, MAX_ERROR, MAX_ERROR_PRISMATIC,
+                             MAX_STEP, PD_FEEDFORWARDS, POLES, PROFILES, RESULT_FORMATS, UNITS,
                              VERSION)
 from . import stops
 from .report import fail as _fail
@@ -246,6 +247,13 @@ _TRACK_COMMON = [
                  help="Simulate this robot instead of ROBOT (model mismatch)."),
     click.option("--max-step", type=float, default=MAX_STEP, show_default=True, metavar="H",
                  help="Largest RK4 step, s."),
+    click.option("--max-error", metavar="E|E1,E2,...",
+                 help="Stop as diverged (exit status 4) when a joint's |q_d - q| exceeds E, in "
+                      "the trajectory's unit (m if prismatic); one for all joints or one per "
+                      f"joint.  Default {MAX_ERROR:g} rad, {MAX_ERROR_PRISMATIC:g} m."),
+    click.option("--keep-partial", is_flag=True,
+                 help="When the run diverges, still write its finite part, up to the "
+                      "divergence (MCAP metadata 'diverged' says where)."),
 ]
 
 
@@ -261,27 +269,47 @@ def _track_options(fn):
               help=f"Place all four poles of every joint at -P (1/s); default {POLES:g}.")
 @click.option("--gains", "gains_file", metavar="GAINS.yaml",
               help="Explicit gains {K0, K1, K2, K3}, each a number or one per joint.")
-@click.option("--initial-error", type=float, default=0.0, show_default=True, metavar="E",
-              help="Offset every link position by E (rad or m) at t_0.")
+@click.option("--initial-error", default="0", show_default=True, metavar="E|E1,E2,...",
+              help="Offset the link positions by E at t_0, in the trajectory's unit (m if "
+                   "prismatic); one for all joints or one per joint.")
 @click.option("--control-period", type=float, metavar="DT",
               help="Sample and hold the control law every DT s (default: continuous).")
+@click.option("--controller", type=click.Choice(CONTROLLERS), default=CONTROLLERS[0],
+              show_default=True,
+              help="fl: the seed's feedback linearization (--poles, --gains); pd: the "
+                   "motor-side PD with feedforward (--kp, --kd, --feedforward).")
+@click.option("--kp", metavar="KP|KP1,KP2,...",
+              help="--controller pd: motor position gain, N m/rad (N/m if prismatic); one "
+                   "for all joints or one per joint.")
+@click.option("--kd", metavar="KD|KD1,KD2,...",
+              help="--controller pd: motor velocity gain, N m s/rad (N s/m if prismatic).")
+@click.option("--feedforward", "ff", type=click.Choice(PD_FEEDFORWARDS),
+              help="--controller pd: elastic (tau_d, theta_m,ref = theta_m,d; default), rigid "
+                   "(tau_rigid, theta_m,ref = q_d) or none (gravity at the measured q, "
+                   "theta_m,ref = q_d).")
 @reports_errors
-def track(robot, trajectory, output, fmt, plant, max_step, poles, gains_file, initial_error,
-          control_period):
-    """Closed-loop tracking of TRAJECTORY by feedback linearization (seed Sec. IV).
+def track(robot, trajectory, output, fmt, plant, max_step, max_error, keep_partial, poles,
+          gains_file, initial_error, control_period, controller, kp, kd, ff):
+    """Closed-loop tracking of TRAJECTORY by the seed's feedback linearization (Sec. IV)
+    or by a motor-side PD with feedforward.
 
-    Columns: q_d, q, e = q_d - q, tau, theta_m, tau_e (N each)."""
-    _commands().track(robot, trajectory, output, fmt, plant, max_step, poles, gains_file,
-                      initial_error, control_period)
+    Columns: q_d, q, e = q_d - q, tau, theta_m, tau_e (N each).  A run whose state
+    becomes non-finite or whose error exceeds --max-error stops: one line `error: ...
+    diverged at t = ...`, exit status 4."""
+    _commands().track(robot, trajectory, output, fmt, plant, max_step, max_error,
+                      keep_partial, poles, gains_file, initial_error, control_period,
+                      controller, kp, kd, ff)
 
 
 @main.command()
 @_track_options
 @reports_errors
-def simulate(robot, trajectory, output, fmt, plant, max_step):
+def simulate(robot, trajectory, output, fmt, plant, max_step, max_error, keep_partial):
     """Apply the feedforward tau_d open loop from the trajectory's exact initial state and
-    report how far the link motion drifts from q_d (an end-to-end check)."""
-    _commands().simulate(robot, trajectory, output, fmt, plant, max_step)
+    report how far the link motion drifts from q_d (an end-to-end check); stops as
+    `track` does when it diverges."""
+    _commands().simulate(robot, trajectory, output, fmt, plant, max_step, max_error,
+                         keep_partial)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -5,17 +5,20 @@ from __future__ import annotations
 import json
 import os
 import sys
+from contextlib import contextmanager
 
 import click
 import numpy as np
 
-from ..core.control import Gains, integration_plan, run
+from ..core.control import (PD, STEPS_PER_CALL, Diverged, Gains, default_max_error,
+                            elastic_modes, integration_plan, run)
 from ..core.cores import CORES
 from ..core import limits as limits_mod
 from ..core.errors import OutputError, SpecError
 from ..core.model import Robot
 from ..core.nominal import check_at_rest, check_pair, feedforward_chunks
-from ..core.registry import POLES, POLES_RANGE, TRACK, VERSION
+from ..core.registry import (MODE_HOLD_LIMIT, MODE_STEP_LIMIT, PD_FEEDFORWARDS, POLES,
+                             POLES_RANGE, TRACK, VERSION)
 from ..io.results import atomic_file, output_format, output_target, refuse_inputs
 from ..io.specs import (dump_spec, load_any, load_gains, load_robot, load_trajectory,
                         read_yaml, retimed_spec, sampled_trajectory, trajectory_from_mapping,
@@ -28,6 +31,7 @@ from .report import fail as _fail
 
 
 LIMITS_EXCEEDED = 3      # the exit status of --check-limits when a limit is exceeded
+DIVERGED = 4             # the exit status of a `track` or `simulate` run that diverged
 
 
 def feedforward(robot, trajectory, output, fmt, profile, plot_to, check_limits=False):
@@ -276,23 +280,179 @@ def _check_step(max_step, traj, control_period=None):
                                  param_hint="--max-step") from None
 
 
+def _per_joint(text, option, rob, traj):
+    """The option's value, a number or one per joint separated by commas, in the
+    trajectory's unit (m on prismatic joints), as SI (N,)."""
+    try:
+        values = np.array([float(v) for v in text.split(",")])
+    except ValueError:
+        values = np.array([])
+    if values.size not in (1, rob.N) or not np.isfinite(values).all():
+        raise click.BadParameter(f"expected a finite number or {rob.N} separated by commas "
+                                 f"(one per joint), got {text!r}", param_hint=option)
+    return np.broadcast_to(values, (rob.N,)) * traj.si_scale(rob)
+
+
+def _in_unit(si, rob, traj) -> np.ndarray:
+    """SI joint values (N,) in the trajectory's unit (m on prismatic joints)."""
+    return np.asarray(si) / traj.si_scale(rob)
+
+
+def _units_note(rob, traj) -> str:
+    """The unit of joint values as `_in_unit` gives them: 'deg', 'deg, m if prismatic', 'm'."""
+    if rob.prismatic.all():
+        return "m"
+    return traj.unit + (", m if prismatic" if rob.prismatic.any() else "")
+
+
+def _largest(abs_si, rob, traj) -> str:
+    """The largest of the joint values (N,) with its unit, per kind of joint:
+    '0.05 deg', '0.05 deg (revolute), 0.002 m (prismatic)'."""
+    v = _in_unit(abs_si, rob, traj)
+    parts = [(f"{v[~rob.prismatic].max():.3g} {traj.unit}", "revolute")] if \
+        (~rob.prismatic).any() else []
+    if rob.prismatic.any():
+        parts.append((f"{v[rob.prismatic].max():.3g} m", "prismatic"))
+    return parts[0][0] if len(parts) == 1 else ", ".join(f"{a} ({b})" for a, b in parts)
+
+
+def _joint_value(x_si, j, rob, traj) -> str:
+    return f"{_in_unit(x_si, rob, traj)[j]:.4g} {'m' if rob.prismatic[j] else traj.unit}"
+
+
+def _warn_fast_mode(plant, traj, h, control_period, controller):
+    """One line on stderr for each of the RK4 step and (feedback linearization's) control
+    period that is too long for the fastest elastic mode of the plant at the start pose."""
+    q0 = traj.evaluate(traj.times[:1], traj.si_scale(plant))[0, 0]
+    omega, shapes = elastic_modes(plant, q0)
+    w = omega[-1]
+    mode = (f"the fastest elastic mode at the start pose ({w:.4g} rad/s, period "
+            f"{2e3 * np.pi / w:.3g} ms, mostly joint "
+            f"{plant.joint_names[int(np.argmax(np.abs(shapes[:, -1])))]})")
+    if h * w > MODE_STEP_LIMIT:
+        click.echo(f"warning: {mode} is too fast for the RK4 step {h:g} s (h omega = "
+                   f"{h * w:.2g} > {MODE_STEP_LIMIT:g}; RK4 is unstable above 2.8): lower "
+                   "--max-step", err=True)
+    if controller == "fl" and control_period and control_period * w > MODE_HOLD_LIMIT:
+        click.echo(f"warning: {mode} is too fast for --control-period {control_period:g} s "
+                   f"(omega DT = {control_period * w:.2g} > {MODE_HOLD_LIMIT:g}): the sampled "
+                   "feedback linearization may diverge; shorten it or use --controller pd",
+                   err=True)
+
+
+CONTROL_KERNELS = ("rk4_kernel", "crba_kernel", "ejnea_kernel", "tau_e_kernel", "motor_kernel",
+                   "spring_kernel")       # what `track` and `simulate` call
+
+
+def _announce_compiles(what, names):
+    """One line on stderr when the kernels `names` of `core.compiled` run just in time and
+    some has no compiled version cached on disk yet (its first call compiles it)."""
+    from ..core import compiled
+    if compiled.AHEAD_OF_TIME:
+        return
+    if any(_cold(getattr(compiled, n)) for n in names):
+        click.echo(f"compiling {what}, once (a minute or more; `pip install` builds them "
+                   "ahead of time where it can)...", err=True)
+
+
+def _cold(kernel) -> bool:
+    """Whether numba will compile `kernel` on its first call: no version in memory and no
+    cache index on disk newer than its source."""
+    try:
+        if kernel.signatures:
+            return False
+        index = kernel._cache._cache_file._index_path
+        return not (os.path.exists(index) and os.path.getmtime(index) >=
+                    os.path.getmtime(kernel.py_func.__code__.co_filename))
+    except (AttributeError, OSError):
+        return True
+
+
+@contextmanager
+def _progress(label, total):
+    """A `progress(done, total)` for `run` that draws a bar on stderr, or None: on a
+    terminal only, and only for a run of more than one compiled call."""
+    if total <= STEPS_PER_CALL or not sys.stderr.isatty():
+        yield None
+        return
+    with click.progressbar(length=total, label=label, file=sys.stderr) as bar:
+        done = [0]
+
+        def update(n, _total):
+            bar.update(n - done[0])
+            done[0] = n
+        yield update
+
+
+def _simulated(command, output, fmt, rob, traj, plant_rob, inputs, extra, keep_partial,
+               **kw):
+    """Run and write the simulation (`run` with `kw`); on divergence write the finite part
+    if asked and exit with status DIVERGED, saying where, in the trajectory's unit."""
+    h, per_sample, _ = integration_plan(traj, kw.get("control_period"), kw["max_step"])
+    _announce_compiles("the control kernels", CONTROL_KERNELS)
+    try:
+        with _progress(command, (traj.num_samples - 1) * per_sample) as progress:
+            res = run(rob, traj, plant=plant_rob, progress=progress, **kw)
+    except Diverged as d:
+        name = rob.joint_names[d.joint]
+        what = (f"joint {name}'s state is not finite" if d.error is None else
+                f"joint {name}: |e| exceeded {_joint_value(d.max_error, d.joint, rob, traj)} "
+                "(--max-error)")
+        where = f"{command} diverged at t = {d.t:.6g} s: {what}"
+        if keep_partial:
+            part = d.result
+            _write_tracking(output, fmt, part, rob, traj, inputs,
+                            {**extra, "integration_step": part.step, "samples": len(part.t),
+                             "diverged": where})
+            done = f"wrote the {len(part.t)} samples before it to {output}"
+        else:
+            done = "no output written (--keep-partial writes the part before)"
+        _fail(f"{where}; {done}", DIVERGED)
+    _write_tracking(output, fmt, res, rob, traj, inputs, {**extra, "integration_step": res.step})
+    return res
+
+
 def _write_tracking(output, fmt, res, rob, traj, inputs, extra):
     write_result(output, fmt, [res], rob, traj, inputs, TRACK, extra)
 
 
-def track(robot, trajectory, output, fmt, plant, max_step, poles, gains_file, initial_error,
-          control_period):
+def track(robot, trajectory, output, fmt, plant, max_step, max_error, keep_partial, poles,
+          gains_file, initial_error, control_period, controller, kp, kd, ff):
     fmt = output_format(output, fmt)
     if poles is not None and gains_file:
         raise click.UsageError("give --poles or --gains, not both")
+    if controller == "pd" and (poles is not None or gains_file):
+        raise click.UsageError("--poles and --gains are for --controller fl; pd takes --kp, "
+                               "--kd")
+    if controller == "fl" and (kp or kd or ff):
+        raise click.UsageError("--kp, --kd and --feedforward are for --controller pd")
+    if controller == "pd" and not (kp and kd):
+        raise click.UsageError("--controller pd needs --kp and --kd")
     if poles is not None and not POLES_RANGE[0] <= poles <= POLES_RANGE[1]:
         raise click.BadParameter(f"must be in [{POLES_RANGE[0]:g}, {POLES_RANGE[1]:g}] (1/s), "
                                  f"got {poles:g}", param_hint="--poles")
-    if not np.isfinite(initial_error):
-        raise click.BadParameter(f"must be finite, got {initial_error}",
-                                 param_hint="--initial-error")
     rob, traj, plant_rob = _tracking_inputs(robot, trajectory, plant)
-    gains = load_gains(gains_file, rob.N) if gains_file else Gains.from_poles(poles or POLES, rob.N)
+    offset = _per_joint(initial_error, "--initial-error", rob, traj)
+    limit = _max_error(max_error, rob, traj)
+    if (np.abs(offset) > limit).any():
+        j = int(np.argmax(np.abs(offset) / limit))
+        raise click.BadParameter(f"{_joint_value(abs(offset[j]), j, rob, traj)} on joint "
+                                 f"{rob.joint_names[j]} exceeds --max-error "
+                                 f"{_joint_value(limit[j], j, rob, traj)}",
+                                 param_hint="--initial-error")
+    if controller == "pd":
+        kp_kd = [_per_joint(text, f"--{k}", rob, _SI) for k, text in (("kp", kp), ("kd", kd))]
+        for k, text, v in zip(("kp", "kd"), (kp, kd), kp_kd):
+            if (v < 0).any():
+                raise click.BadParameter(f"must be >= 0, got {text!r}", param_hint=f"--{k}")
+        gains = PD(*kp_kd, ff or PD_FEEDFORWARDS[0])
+        described = {"controller": "pd", "feedforward": gains.feedforward,
+                     "gains": json.dumps({"kp": gains.kp.tolist(), "kd": gains.kd.tolist()})}
+    else:
+        gains = load_gains(gains_file, rob.N) if gains_file else \
+            Gains.from_poles(poles or POLES, rob.N)
+        described = {"controller": "fl", "gains": json.dumps(
+            {k: getattr(gains, k).tolist() for k in ("K0", "K1", "K2", "K3")})}
     if control_period is not None:
         ratio = traj.sample_time / control_period if control_period > 0 else 0.0
         if ratio > 1e6:
@@ -302,24 +462,47 @@ def track(robot, trajectory, output, fmt, plant, max_step, poles, gains_file, in
             raise click.BadParameter(f"{control_period:g} s does not divide the sample time "
                                      f"{traj.sample_time:g} s", param_hint="--control-period")
     _check_step(max_step, traj, control_period)
-    res = run(rob, traj, gains, initial_error, control_period, plant_rob, max_step)
-    extra = {"mode": "closed loop", "gains": json.dumps({k: getattr(gains, k).tolist()
-                                                          for k in ("K0", "K1", "K2", "K3")}),
-             "initial_error": initial_error, "control_period": control_period or "continuous",
-             "integration_step": res.step, "plant": plant or robot}
-    _write_tracking(output, fmt, res, rob, traj, (robot, trajectory), extra)
+    h = integration_plan(traj, control_period, max_step)[0]
+    _warn_fast_mode(plant_rob, traj, h, control_period, controller)
+    extra = {"mode": "closed loop", **described, "initial_error": json.dumps(offset.tolist()),
+             "max_error": json.dumps(limit.tolist()),
+             "control_period": control_period or "continuous", "plant": plant or robot}
+    res = _simulated("track", output, fmt, rob, traj, plant_rob, (robot, trajectory), extra,
+                     keep_partial, gains=gains, initial_error=offset,
+                     control_period=control_period, max_step=max_step, max_error=limit)
     err = np.abs(res.e).max(axis=0)
     click.echo(f"wrote {output}: {len(res.t)} samples, RK4 step {res.step:g} s; largest |e| "
-               f"{err.max():.3g}, final |e| {np.abs(res.e[-1]).max():.3g}")
+               f"{_largest(err, rob, traj)}, final |e| {_largest(np.abs(res.e[-1]), rob, traj)}")
 
 
-def simulate(robot, trajectory, output, fmt, plant, max_step):
+def _max_error(text, rob, traj) -> np.ndarray:
+    """--max-error as SI (N,): given (`_per_joint`, > 0), else the defaults."""
+    if text is None:
+        return default_max_error(rob)
+    limit = _per_joint(text, "--max-error", rob, traj)
+    if not (limit > 0).all():
+        raise click.BadParameter(f"must be > 0, got {text!r}", param_hint="--max-error")
+    return limit
+
+
+class _SI:
+    """A trajectory-like unit for `_per_joint` of options in SI (the PD gains)."""
+    @staticmethod
+    def si_scale(robot):
+        return np.ones(robot.N)
+
+
+def simulate(robot, trajectory, output, fmt, plant, max_step, max_error, keep_partial):
     fmt = output_format(output, fmt)
     rob, traj, plant_rob = _tracking_inputs(robot, trajectory, plant)
+    limit = _max_error(max_error, rob, traj)
     _check_step(max_step, traj)
-    res = run(rob, traj, None, 0.0, None, plant_rob, max_step)
-    extra = {"mode": "open loop", "integration_step": res.step, "plant": plant or robot}
-    _write_tracking(output, fmt, res, rob, traj, (robot, trajectory), extra)
-    drift = np.abs(res.e).max(axis=0)
+    _warn_fast_mode(plant_rob, traj, integration_plan(traj, None, max_step)[0], None, None)
+    extra = {"mode": "open loop", "max_error": json.dumps(limit.tolist()),
+             "plant": plant or robot}
+    res = _simulated("simulate", output, fmt, rob, traj, plant_rob, (robot, trajectory), extra,
+                     keep_partial, gains=None, max_step=max_step, max_error=limit)
+    drift = _in_unit(np.abs(res.e).max(axis=0), rob, traj)
     click.echo(f"wrote {output}: {len(res.t)} samples, RK4 step {res.step:g} s; drift "
-               f"max |q - q_d| per joint: " + " ".join(f"{d:.3g}" for d in drift))
+               f"max |q - q_d| per joint ({_units_note(rob, traj)}): "
+               + " ".join(f"{d:.3g}" for d in drift))

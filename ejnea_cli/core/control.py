@@ -25,12 +25,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from functools import partial
+
 from .compiled import (crba_kernel, fl_torque_kernel, ldl_kernel, ldl_solve_kernel,
                        link_acc_jerk_kernel, plant_kernel, rk4_kernel)
 from .engine import (_real, ejnea, finite, motor_side, series, spring_torque,
                      tau_e_derivatives, tip_wrench_in_last_joint)
 from .model import Robot
-from .registry import MAX_STEP, MAX_STEPS, TRACK
+from .nominal import feedforward_at
+from .registry import (MAX_ERROR, MAX_ERROR_PRISMATIC, MAX_STEP, MAX_STEPS, MODE_FL,
+                       MODE_OPEN_LOOP, MODE_PD, MODE_PD_GRAVITY, PD_FEEDFORWARDS, TRACK)
 
 
 def crba(robot: Robot, q) -> np.ndarray:
@@ -270,24 +274,120 @@ def step_blocks(samples, per_sample, hold=0, most=STEPS_PER_CALL):
                    k, k + 1 if s == 0 else k)
 
 
+class Diverged(ArithmeticError):
+    """A simulation that stopped at time t: the state or the torque became non-finite
+    (`error` None), or joint `joint`'s tracking error `error` (SI) exceeded `max_error`.
+    `result`: the run up to its last sample before t (finite, within max_error)."""
+
+    def __init__(self, t, joint, error, max_error, result):
+        self.t, self.joint, self.error, self.max_error = t, joint, error, max_error
+        self.result = result
+        what = ("the state is not finite" if error is None else
+                f"|e| = {abs(error):.3g} > {max_error:.3g}")
+        super().__init__(f"diverged at t = {t:.6g} s: joint {joint + 1}: {what}")
+
+
+def default_max_error(robot: Robot) -> np.ndarray:
+    """The largest tracking error a run accepts, per joint (N,): MAX_ERROR (rad) on
+    revolute joints, MAX_ERROR_PRISMATIC (m) on prismatic ones."""
+    return np.where(robot.prismatic, MAX_ERROR_PRISMATIC, MAX_ERROR)
+
+
+def elastic_modes(robot: Robot, q):
+    """The angular frequencies omega (N,), ascending, and shapes (N, N) (columns, in
+    deflections) of the elastic modes in the pose q, the links and the motors free:
+    with phi = theta_m - q, (4a)-(4b) linearised at rest give
+        phi'' = -(M(q)^-1 + B^-1) K phi,
+    so omega^2 are the eigenvalues of K^1/2 (M^-1 + B^-1) K^1/2 (symmetric).  K is the
+    springs' stiffness at zero deflection."""
+    M = crba(robot, q)
+    k = np.sqrt(robot.K)
+    S = k[:, None] * (np.linalg.inv(M) + np.diag(1.0 / robot.B)) * k[None, :]
+    w2, V = np.linalg.eigh(S)
+    return np.sqrt(np.maximum(w2, 0.0)), V / k[:, None]
+
+
+@dataclass(frozen=True, eq=False)
+class PD:
+    """The motor-side PD controller with feedforward, per joint (kp, kd: (N,) or one for
+    all, >= 0):
+        tau = tau_ff + KP (theta_m,ref - theta_m) + KD (theta_m,ref' - theta_m')
+    feedforward 'elastic': tau_ff = tau_d (44), theta_m,ref = theta_m,d (42);
+    'rigid': tau_ff = tau_rigid(q_d, q_d', q_d'') (2), theta_m,ref = q_d;
+    'none': tau_ff = g(q), the gravity torque at the measured q, theta_m,ref = q_d."""
+    kp: np.ndarray
+    kd: np.ndarray
+    feedforward: str = "elastic"
+
+    def __post_init__(self):
+        for k in ("kp", "kd"):
+            v = np.atleast_1d(np.asarray(getattr(self, k), float))
+            if v.ndim != 1 or not np.all(np.isfinite(v)) or np.any(v < 0):
+                raise ValueError(f"{k}: must be finite numbers >= 0, got {v.tolist()}")
+            object.__setattr__(self, k, v)
+        if self.feedforward not in PD_FEEDFORWARDS:
+            raise ValueError(f"feedforward: must be one of {', '.join(PD_FEEDFORWARDS)}, got "
+                             f"{self.feedforward!r}")
+
+    def array(self, N: int) -> np.ndarray:
+        """(4, N): KP, KD, 0, 0 (the gains rows of `rk4_kernel`)."""
+        try:
+            kp, kd = (np.broadcast_to(k, (N,)) for k in (self.kp, self.kd))
+        except ValueError:
+            raise ValueError(f"kp, kd: expected one per joint ({N}) or one for all, got "
+                             f"{self.kp.size} and {self.kd.size}") from None
+        return np.ascontiguousarray(np.stack([kp, kd, np.zeros(N), np.zeros(N)]))
+
+
+def _pd_reference(robot: Robot, pd: PD, motion, tip_wrench):
+    """(tau_ff (T, N), (theta_m,ref, theta_m,ref') (T, 2, N)) along the desired motion
+    (5, T, N); for 'none' tau_ff is zero (the kernel adds g(q))."""
+    if pd.feedforward == "none":
+        return np.zeros(motion.shape[1:]), np.ascontiguousarray(motion[:2].transpose(1, 0, 2))
+    ff = feedforward_at(robot, None, motion, tip_wrench)
+    if pd.feedforward == "rigid":
+        return ff.tau_rigid, np.ascontiguousarray(motion[:2].transpose(1, 0, 2))
+    return ff.tau, np.ascontiguousarray(np.stack([ff.theta_m, ff.dtheta_m], axis=1))
+
+
+def _controller(robot: Robot, gains, traj):
+    """(mode of `rk4_kernel`, its gains (4, N), the torque and reference along a motion
+    (5, T, N) -> (tau_ff (T, N), ref (T, 2, N))) of `run`'s `gains`."""
+    N, w = robot.N, traj.tip_wrench
+    if gains is None:
+        return MODE_OPEN_LOOP, np.zeros((4, N)), lambda m: (ejnea(robot, *m, w),
+                                                            np.zeros((m.shape[1], 2, N)))
+    if isinstance(gains, PD):
+        mode = MODE_PD_GRAVITY if gains.feedforward == "none" else MODE_PD
+        return mode, gains.array(N), partial(_pd_reference, robot, gains, tip_wrench=w)
+    fl = FeedbackLinearization(robot, gains, w)
+    return MODE_FL, fl._gains, lambda m: (np.zeros(m.shape[1:]), np.zeros((m.shape[1], 2, N)))
+
+
 def run(robot: Robot, traj, gains=None, initial_error=0.0, control_period=None, plant=None,
-        max_step=MAX_STEP) -> TrackResult:
-    """Simulate the elastic-joint plant along `traj`.  With `gains`: closed loop under
-    feedback linearization computed on `robot` (continuously, or sampled and held every
-    `control_period`).  Without: open loop under the feedforward tau_d of `robot`."""
+        max_step=MAX_STEP, max_error=None, progress=None) -> TrackResult:
+    """Simulate the elastic-joint plant along `traj`.  With `gains` (Gains): closed loop
+    under feedback linearization computed on `robot`; with a `PD`: under the motor-side
+    PD with feedforward from `robot` (continuously, or sampled and held every
+    `control_period`).  Without: open loop under the feedforward tau_d of `robot`.
+    `initial_error`: q(t_0) - q_d(t_0), SI, one for all joints or (N,).  The run stops
+    with `Diverged` when the state becomes non-finite or a joint's |q_d - q| exceeds
+    `max_error` (SI, one or (N,); default `default_max_error`).  `progress(done, total)`:
+    called after each compiled call with the RK4 steps done so far."""
     plant = plant or robot
-    mode = 1 if gains is None else 0
-    fl = None if gains is None else FeedbackLinearization(robot, gains, traj.tip_wrench)
-    g = np.zeros((4, robot.N)) if fl is None else fl._gains
+    N = robot.N
+    mode, g, reference = _controller(robot, gains, traj)
+    limit = np.ascontiguousarray(np.broadcast_to(
+        default_max_error(robot) if max_error is None else np.asarray(max_error, float), (N,)))
     h, per_sample, hold = integration_plan(traj, control_period, max_step)
     scale = traj.si_scale(robot)
     x = initial_state(plant, traj, initial_error)
     K_total = traj.num_samples
-    xs, taus = np.empty((K_total, 4 * robot.N)), np.empty((K_total, robot.N))
-    scratch = (np.empty((1, 4 * robot.N)), np.empty((1, robot.N)))
+    xs, taus = np.empty((K_total, 4 * N)), np.empty((K_total, N))
+    scratch = (np.empty((1, 4 * N)), np.empty((1, N)))
     ctrl = (robot.model, tip_wrench_in_last_joint(robot, traj.tip_wrench))
     sim = (plant.model, tip_wrench_in_last_joint(plant, traj.tip_wrench))
-    t0 = traj.times[0]
+    t0, total = traj.times[0], (K_total - 1) * per_sample
     for s0, n, k0, k1 in step_blocks(K_total, per_sample, hold, STEPS_PER_CALL):
         th = t0 + (s0 + 0.5 * np.arange(2 * n + 1)) * h      # half steps; on a sample: its time
         j = np.arange(-s0 % per_sample, n + 1, per_sample)
@@ -296,24 +396,53 @@ def run(robot: Robot, traj, gains=None, initial_error=0.0, control_period=None, 
             th[2 * j] = traj.sample_times(k, k + j.size)
         des = traj.evaluate(th, scale)                                  # (5, 2n+1, N)
         end = traj.evaluate(th[2::2], scale, left=True)                 # (5, n, N)
-        ff, ff_end = ((ejnea(robot, *des, traj.tip_wrench), ejnea(robot, *end, traj.tip_wrench))
-                      if mode == 1 else
-                      (np.zeros((2 * n + 1, robot.N)), np.zeros((n, robot.N))))
+        (ff, ref), (ff_end, ref_end) = reference(des), reference(end)
         out = (xs[k0:k1], taus[k0:k1]) if k1 > k0 else scratch
-        rk4_kernel(mode, *ctrl, *sim, g, x, np.ascontiguousarray(des.transpose(1, 0, 2)), ff,
-                   np.ascontiguousarray(end.transpose(1, 0, 2)), ff_end, h, n, hold, per_sample,
-                   *out)
+        desired = np.ascontiguousarray(des.transpose(1, 0, 2))
+        bad = rk4_kernel(mode, *ctrl, *sim, g, limit, x, desired, ref, ff,
+                         np.ascontiguousarray(end.transpose(1, 0, 2)), ref_end, ff_end, h, n,
+                         hold, per_sample, *out)
+        if bad >= 0:
+            kept = k0 + min(k1 - k0, -(-bad // per_sample))
+            raise _diverged(robot, plant, traj, th[2 * bad], x, desired[2 * bad, 0], limit,
+                            xs[:kept], taus[:kept], h)
+        if progress is not None:
+            progress(s0 + n, total)
     # the last sample: state and the torque that would be applied there (one step of
     # length 0 records it)
     tlast = traj.sample_times(K_total - 1)
-    des = np.ascontiguousarray(traj.evaluate(tlast, scale).transpose(1, 0, 2))   # (1, 5, N)
-    ff = ejnea(robot, *des[0], traj.tip_wrench)[None] if mode == 1 else np.zeros((1, robot.N))
+    des = traj.evaluate(tlast, scale)                                   # (5, 1, N)
+    ff, ref = reference(des)
+    desired = np.ascontiguousarray(des.transpose(1, 0, 2))              # (1, 5, N)
     x_end = x.copy()
-    rk4_kernel(mode, *ctrl, *sim, g, x_end, np.concatenate([des] * 2), np.concatenate([ff] * 2),
-               des, ff, 0.0, 1, 0, 1, xs[-1:], taus[-1:])
-    t = traj.sample_times()
-    N = robot.N
-    q_d = traj.evaluate(t, scale)[0]
+    if rk4_kernel(mode, *ctrl, *sim, g, limit, x_end, np.concatenate([desired] * 2),
+                  np.concatenate([ref] * 2), np.concatenate([ff] * 2), desired, ref, ff, 0.0, 1,
+                  0, 1, xs[-1:], taus[-1:]) >= 0:
+        raise _diverged(robot, plant, traj, tlast[0], x_end, desired[0, 0], limit, xs[:-1],
+                        taus[:-1], h)
+    return _result(plant, traj, xs, taus, h)
+
+
+def _result(plant: Robot, traj, xs, taus, h) -> TrackResult:
+    """The TrackResult of the first len(xs) samples."""
+    N, T = plant.N, len(xs)
+    t = traj.sample_times(0, T)
+    q_d = traj.evaluate(t, traj.si_scale(plant))[0]
     q, th_m = xs[:, :N], xs[:, N:2 * N]
     return TrackResult(t=t, q_d=q_d, q=q, e=q_d - q, tau=taus, theta_m=th_m,
                        tau_e=spring_torque(plant, th_m - q), step=h)
+
+
+def _diverged(robot, plant, traj, t, x, q_d, limit, xs, taus, h) -> Diverged:
+    """Why the run stopped at state x (time t): the first joint whose state is not
+    finite, else the joint whose error is largest against its limit."""
+    N = robot.N
+    bad = ~np.isfinite(x.reshape(4, N)).all(axis=0)
+    if bad.any():
+        joint, error = int(np.flatnonzero(bad)[0]), None
+    else:
+        e = q_d - x[:N]
+        joint = int(np.argmax(np.abs(e) / limit))
+        error = float(e[joint]) if abs(e[joint]) > limit[joint] else None   # else: torque
+    return Diverged(float(t), joint, error, float(limit[joint]),
+                    _result(plant, traj, xs, taus, h))

@@ -14,6 +14,8 @@ from numba import njit
 from .kernels import (_entries, _finite, _motor, _rz_t, _spring, _tree_t, tau_e_samples,
                       unpack)
 from .model import PRISMATIC
+from .registry import (MODE_FL as FL, MODE_OPEN_LOOP as OPEN_LOOP, MODE_PD as PD,
+                       MODE_PD_GRAVITY as PD_GRAVITY)
 
 
 # ---- CRBA (46) ------------------------------------------------------------------------
@@ -280,13 +282,29 @@ def _plant(model, wrench, x, tau, dx):
 
 
 @njit(cache=True)
-def _torque(mode, ctrl, wrench, plant, gains, x, qd, tau_ff, tau):
-    """The torque at state x: feedback linearization (mode 0) or feedforward (mode 1)."""
-    if mode == 1:
+def _torque(mode, ctrl, wrench, plant, gains, x, qd, ref, tau_ff, tau):
+    """The torque at state x: feedback linearization (FL: gains K0..K3), the feedforward
+    alone (OPEN_LOOP), or the motor-side PD with feedforward (PD, PD_GRAVITY: gains[0] =
+    KP, gains[1] = KD, ref = theta_m,ref and its derivative)
+        tau = tau_ff + KP (theta_m,ref - theta_m) + KD (theta_m,ref' - theta_m')
+    with tau_ff given (PD) or the gravity torque g(q) = tau_e(q, 0, 0) of the controller's
+    model at the measured q (PD_GRAVITY)."""
+    N = tau.shape[0]
+    if mode == OPEN_LOOP:
         tau[:] = tau_ff
         return
-    N = tau.shape[0]
     q, th, dq, dth = x[:N], x[N:2 * N], x[2 * N:3 * N], x[3 * N:]
+    if mode == PD or mode == PD_GRAVITY:
+        if mode == PD_GRAVITY:
+            c, o = np.zeros((N, 3)), np.empty((N, 1))
+            c[:, 0] = q
+            _tau_e_one(ctrl, wrench, c, 0, o)                  # g(q): (4a) at rest
+            tau[:] = o[:, 0]
+        else:
+            tau[:] = tau_ff
+        for i in range(N):
+            tau[i] += gains[0, i] * (ref[0, i] - th[i]) + gains[1, i] * (ref[1, i] - dth[i])
+        return
     tau_e, dtau_e = np.empty(N), np.empty(N)
     K, ks = plant.K, plant.spring
     for i in range(N):                                        # sensed from the plant
@@ -295,15 +313,32 @@ def _torque(mode, ctrl, wrench, plant, gains, x, qd, tau_ff, tau):
     _fl_torque(ctrl, wrench, gains, q, dq, tau_e, dtau_e, qd, tau)
 
 
+@njit(cache=True, inline="always")
+def _diverged(x, tau, q_d, max_error):
+    """Whether the state x or the torque is not finite, or some |q_d - q| > max_error."""
+    N = tau.shape[0]
+    for i in range(x.shape[0]):
+        if not np.isfinite(x[i]):
+            return True
+    for i in range(N):
+        if not np.isfinite(tau[i]) or abs(q_d[i] - x[i]) > max_error[i]:
+            return True
+    return False
+
+
 @njit(cache=True, nogil=True)
-def rk4_kernel(mode, ctrl, ctrl_wrench, plant, plant_wrench, gains, x, desired, tau_ff, end,
-               tau_ff_end, h, n_steps, hold, every, xs, taus):
-    """n_steps RK4 steps of size h from x (updated in place).  desired, tau_ff: (2 n + 1, ...)
-    at half steps; end, tau_ff_end: the same at each step's end as left limits (the snap
-    may jump at a waypoint).  hold > 0: the torque is sampled every `hold` steps and held.
-    Records x and the applied torque every `every` steps (before the step) into xs, taus.
-    The controller's model (ctrl) and the plant's each come with the tip's wrench in their
-    own last joint frame."""
+def rk4_kernel(mode, ctrl, ctrl_wrench, plant, plant_wrench, gains, max_error, x, desired,
+               ref, tau_ff, end, ref_end, tau_ff_end, h, n_steps, hold, every, xs, taus):
+    """n_steps RK4 steps of size h from x (updated in place) under the controller `mode`
+    (see `_torque`).  desired (2 n + 1, 5, N), ref (2 n + 1, 2, N), tau_ff (2 n + 1, N):
+    at half steps; end, ref_end, tau_ff_end: the same at each step's end as left limits
+    (the snap may jump at a waypoint).  hold > 0: the torque is sampled every `hold`
+    steps and held.  Records x and the applied torque every `every` steps (before the
+    step) into xs, taus.  The controller's model (ctrl) and the plant's each come with
+    the tip's wrench in their own last joint frame.
+    Returns -1, or the first step s whose state or torque is not finite or whose error
+    |q_d - q| exceeds max_error (N,): the run stops there, x is that state and nothing
+    from s on is recorded."""
     N = gains.shape[1]
     ctrl, plant = unpack(ctrl), unpack(plant)
     k1, k2, k3, k4 = np.empty(4 * N), np.empty(4 * N), np.empty(4 * N), np.empty(4 * N)
@@ -313,25 +348,33 @@ def rk4_kernel(mode, ctrl, ctrl_wrench, plant, plant_wrench, gains, x, desired, 
     for s in range(n_steps):
         j = 2 * s
         if hold > 0 and s % hold == 0:
-            _torque(mode, ctrl, ctrl_wrench, plant, gains, x, desired[j], tau_ff[j], held)
+            _torque(mode, ctrl, ctrl_wrench, plant, gains, x, desired[j], ref[j], tau_ff[j],
+                    held)
         if hold > 0:
             tau[:] = held
         else:
-            _torque(mode, ctrl, ctrl_wrench, plant, gains, x, desired[j], tau_ff[j], tau)
+            _torque(mode, ctrl, ctrl_wrench, plant, gains, x, desired[j], ref[j], tau_ff[j],
+                    tau)
+        if _diverged(x, tau, desired[j, 0], max_error):
+            return s
         if s % every == 0:
             xs[s // every] = x
             taus[s // every] = tau
         _plant(plant, plant_wrench, x, tau, k1)
         xt[:] = x + 0.5 * h * k1
         if hold == 0:
-            _torque(mode, ctrl, ctrl_wrench, plant, gains, xt, desired[j + 1], tau_ff[j + 1], tau)
+            _torque(mode, ctrl, ctrl_wrench, plant, gains, xt, desired[j + 1], ref[j + 1],
+                    tau_ff[j + 1], tau)
         _plant(plant, plant_wrench, xt, tau, k2)
         xt[:] = x + 0.5 * h * k2
         if hold == 0:
-            _torque(mode, ctrl, ctrl_wrench, plant, gains, xt, desired[j + 1], tau_ff[j + 1], tau)
+            _torque(mode, ctrl, ctrl_wrench, plant, gains, xt, desired[j + 1], ref[j + 1],
+                    tau_ff[j + 1], tau)
         _plant(plant, plant_wrench, xt, tau, k3)
         xt[:] = x + h * k3
         if hold == 0:
-            _torque(mode, ctrl, ctrl_wrench, plant, gains, xt, end[s], tau_ff_end[s], tau)
+            _torque(mode, ctrl, ctrl_wrench, plant, gains, xt, end[s], ref_end[s],
+                    tau_ff_end[s], tau)
         _plant(plant, plant_wrench, xt, tau, k4)
         x += h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    return -1

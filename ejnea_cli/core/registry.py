@@ -113,6 +113,18 @@ FIGURE_FORMATS = ("png", "pdf", "svg")    # figures, by extension or --format
 MAX_STEP = 1e-4            # s, the largest RK4 step of `track` / `simulate`
 MAX_STEPS = 100_000_000    # RK4 steps of one `track` / `simulate` run, at most
 POLES = 20.0               # 1/s, the default pole of `track`'s error dynamics
+MAX_ERROR = 1.0           # rad, the tracking error at which a run counts as diverged
+MAX_ERROR_PRISMATIC = 0.1  # m, the same on a prismatic joint
+# the controllers of a simulation (`control_kernels.rk4_kernel`'s mode)
+MODE_FL, MODE_OPEN_LOOP, MODE_PD, MODE_PD_GRAVITY = 0, 1, 2, 3
+CONTROLLERS = ("fl", "pd")
+# the fastest elastic mode omega (rad/s) against the RK4 step h and the control period DT:
+# `track` warns above these (RK4 is unstable for an undamped mode above h omega = 2.83; on
+# the bundled LWR sampled feedback linearization leaves 0.03 rad at omega DT = 0.5, 0.8
+# rad at 1.26 and diverges at 2.5)
+MODE_STEP_LIMIT = 2.0
+MODE_HOLD_LIMIT = 0.5                       # `track --controller`
+PD_FEEDFORWARDS = ("elastic", "rigid", "none")   # `track --controller pd --feedforward`
 POLES_RANGE = (1e-3, 1e4)  # 1/s, --poles: P^4 stays a normal double, P h stays small
 CONNECT_TIMEOUT = 10.0     # s, to reach a Dask scheduler
 CHUNK = 10_000             # samples computed and written at a time
