@@ -154,7 +154,7 @@ def test_track_and_simulate_commands_write_their_columns(tmp_path):
                               for i in (1, 2)]
     data = np.loadtxt(out, delimiter=",", skiprows=1)
     np.testing.assert_allclose(data[:, 5:7], data[:, 1:3] - data[:, 3:5], atol=1e-15)
-    np.testing.assert_allclose(data[0, 5:7], -0.01, atol=1e-12)
+    np.testing.assert_allclose(data[0, 5:7], -0.01 * np.pi / 180, atol=1e-12)   # unit: deg
     out2 = tmp_path / "sim.mcap"
     r = cli("simulate", PLANAR, PLANAR_TRAJ, "-o", out2)
     assert r.exit_code == 0, r.output
