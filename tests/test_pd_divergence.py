@@ -284,3 +284,36 @@ def test_progress_bar_on_a_terminal_only(tmp_path):
     assert b"simulate" in seen and b"100%" in seen
     r = cli(*args)
     assert r.exit_code == 0 and r.stderr == ""
+
+
+# ---- the README ------------------------------------------------------------------------
+
+def test_readme_control_section_runs_as_written(tmp_path):
+    """Every bash block of the README's Control section, in a copy of the bundled specs
+    (`ejnea` run as `python -m ejnea_cli`): each succeeds, and prints the lines that its
+    comments quote."""
+    import re
+    import shutil
+
+    from conftest import ROOT
+    text = (ROOT / "README.md").read_text()
+    start = text.index("\n## Control: `ejnea track` and `ejnea simulate`\n")
+    section = text[start:text.find("\n## ", start + 1)]
+    blocks = re.findall(r"```bash\n(.*?)```", section, re.S)
+    assert len(blocks) == 2
+    shutil.copytree(ROOT / "robots", tmp_path / "robots")
+    shutil.copytree(ROOT / "trajectories", tmp_path / "trajectories")
+    bindir = tmp_path / ".bin"
+    bindir.mkdir()
+    (bindir / "ejnea").write_text(f'#!/bin/sh\nexec "{sys.executable}" -m ejnea_cli "$@"\n')
+    (bindir / "ejnea").chmod(0o755)
+    (bindir / "python").symlink_to(sys.executable)
+    env = {**os.environ, "PATH": f"{bindir}{os.pathsep}{os.environ['PATH']}"}
+    for code in blocks:
+        r = subprocess.run(["bash", "-euo", "pipefail", "-c", code], cwd=tmp_path, env=env,
+                           capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, f"{code}\n{r.stdout}\n{r.stderr}"
+        quoted = [line[2:] for line in code.splitlines() if line.startswith("# ")]
+        printed = (r.stdout + r.stderr).splitlines()
+        for line in quoted:
+            assert line in printed, (line, printed)
