@@ -567,7 +567,7 @@ def test_tracking_figures_draw_the_file_data(tracked, which):
     assert ax.get_yscale() == "linear"
     for i, line in enumerate(ax.get_lines()):
         np.testing.assert_array_equal(line.get_ydata(), e_deg[:, i])
-    assert ax.get_lines()[0].get_ydata()[0] == pytest.approx(-np.degrees(0.01))   # the offset
+    assert ax.get_lines()[0].get_ydata()[0] == pytest.approx(-0.01)   # the offset, in deg as given
     # fig 2: |e| on a log axis, positive; a note only if some |e| had to be clipped
     (ax,) = figs[1].axes
     assert ax.get_yscale() == "log" and "|e|" in ax.get_ylabel() and "[deg]" in ax.get_ylabel()
