@@ -138,3 +138,23 @@ def test_finite_inputs_too_large_are_refused_not_answered_with_nan(lwr):
             call()
     with pytest.raises(ValueError, match=r"^tau_e: not finite: the inputs are too large"):
         ej.spring_torque(lwr, np.full(7, 1e306))       # K phi beyond 1.8e308
+
+
+def test_run_checks_its_arguments(lwr):
+    from ejnea_cli.control import run
+    traj = ej.load_trajectory(LWR.parent.parent / "trajectories" / "lwr_rest_to_rest.yaml")
+    planar = ej.load_robot(LWR.parent / "planar_2r.yaml")
+    for kwargs, message in (
+            ({"traj": "t.yaml"}, r"^traj: expected a Trajectory"),
+            ({"plant": planar}, r"^robot, plant, traj: expected one joint count, got 7, 2, 7"),
+            ({"gains": [1, 2, 3, 4]}, r"^gains: expected Gains, PD or None"),
+            ({"gains": Gains.from_poles(20.0, 3)}, r"^gains: expected one per joint \(7\)"),
+            ({"control_period": 0.003}, r"^control_period: 0.003 s does not divide"),
+            ({"control_period": -1.0}, r"^control_period: -1.0 s does not divide"),
+            ({"initial_error": [0.1, 0.2]}, r"^initial_error: expected one number or 7"),
+            ({"initial_error": np.nan}, r"^initial_error: must be finite"),
+            ({"max_error": 0.0}, r"^max_error: must be > 0"),
+            ({"max_step": -1e-4}, r"^max_step: must be > 0")):
+        args = {"robot": lwr, "traj": traj, **kwargs}
+        with pytest.raises(ValueError, match=message):
+            run(**args)

@@ -32,6 +32,7 @@ from .compiled import (crba_kernel, fl_torque_kernel, ldl_kernel, ldl_solve_kern
 from .engine import (_real, ejnea, finite, motor_side, series, spring_torque,
                      tau_e_derivatives, tip_wrench_in_last_joint)
 from .model import Robot
+from .trajectory import Trajectory
 from .nominal import feedforward_at
 from .registry import (MAX_ERROR, MAX_ERROR_PRISMATIC, MAX_STEP, MAX_STEPS, MODE_FL,
                        MODE_OPEN_LOOP, MODE_PD, MODE_PD_GRAVITY, PD_FEEDFORWARDS, TRACK)
@@ -375,6 +376,41 @@ def _controller(robot: Robot, gains, traj):
     return MODE_FL, fl._gains, lambda m: (np.zeros(m.shape[1:]), np.zeros((m.shape[1], 2, N)))
 
 
+def _check_run(robot: Robot, traj, gains, plant, control_period):
+    """`run`'s arguments that the kernels would trust."""
+    if not isinstance(traj, Trajectory):
+        raise ValueError(f"traj: expected a Trajectory, got {type(traj).__name__}")
+    for name, r in (("robot", robot), ("plant", plant)):
+        if not isinstance(r, Robot):
+            raise ValueError(f"{name}: expected a Robot, got {type(r).__name__}")
+    if plant.N != robot.N or traj.N != robot.N:
+        raise ValueError(f"robot, plant, traj: expected one joint count, got {robot.N}, "
+                         f"{plant.N}, {traj.N}")
+    if gains is not None and not isinstance(gains, (Gains, PD)):
+        raise ValueError(f"gains: expected Gains, PD or None, got {type(gains).__name__}")
+    if isinstance(gains, Gains) and gains.K0.size not in (1, robot.N):
+        raise ValueError(f"gains: expected one per joint ({robot.N}) or one for all, got "
+                         f"{gains.K0.size}")
+    if control_period is not None:
+        ratio = traj.sample_time / control_period if control_period > 0 else 0.0
+        if not (control_period > 0 and round(ratio) >= 1
+                and abs(ratio - round(ratio)) <= 1e-9 * ratio):
+            raise ValueError(f"control_period: {control_period!r} s does not divide the sample "
+                             f"time {traj.sample_time:g} s")
+
+
+def _per_joint(name, value, N, positive=False) -> np.ndarray:
+    """One number for every joint, or one per joint, as (N,): finite, or with `positive`
+    > 0 (inf allowed)."""
+    try:
+        v = np.ascontiguousarray(np.broadcast_to(np.asarray(value, float), (N,)))
+    except (ValueError, TypeError):
+        raise ValueError(f"{name}: expected one number or {N}, got {value!r}") from None
+    if not (np.all(v > 0) if positive else np.all(np.isfinite(v))):
+        raise ValueError(f"{name}: must be {'> 0' if positive else 'finite'}, got {v.tolist()}")
+    return v
+
+
 def run(robot: Robot, traj, gains=None, initial_error=0.0, control_period=None, plant=None,
         max_step=MAX_STEP, max_error=None, progress=None) -> TrackResult:
     """Simulate the elastic-joint plant along `traj`.  With `gains` (Gains): closed loop
@@ -387,9 +423,11 @@ def run(robot: Robot, traj, gains=None, initial_error=0.0, control_period=None, 
     called after each compiled call with the RK4 steps done so far."""
     plant = plant or robot
     N = robot.N
+    _check_run(robot, traj, gains, plant, control_period)
     mode, g, reference = _controller(robot, gains, traj)
-    limit = np.ascontiguousarray(np.broadcast_to(
-        default_max_error(robot) if max_error is None else np.asarray(max_error, float), (N,)))
+    limit = _per_joint("max_error", default_max_error(robot) if max_error is None else max_error,
+                       N, positive=True)         # inf: no limit
+    _per_joint("initial_error", initial_error, N)
     h, per_sample, hold = integration_plan(traj, control_period, max_step)
     scale = traj.si_scale(robot)
     x = initial_state(plant, traj, initial_error)

@@ -14,7 +14,7 @@ from numba import njit
 from .kernels import (_entries, _finite, _motor, _rz_t, _spring, _tree_t, tau_e_samples,
                       unpack)
 from .model import PRISMATIC
-from .registry import (MODE_FL as FL, MODE_OPEN_LOOP as OPEN_LOOP, MODE_PD as PD,
+from .registry import (MODE_OPEN_LOOP as OPEN_LOOP, MODE_PD as PD,
                        MODE_PD_GRAVITY as PD_GRAVITY)
 
 
