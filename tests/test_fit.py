@@ -14,6 +14,7 @@ import yaml
 from click.testing import CliRunner
 
 import ejnea_cli
+import ejnea_cli as ej
 from ejnea_cli.app.cli import main
 from ejnea_cli.core.nominal import feedforward_at
 from ejnea_cli.core.trajectory import FALL
@@ -380,3 +381,50 @@ def test_readme_fit_example_runs_as_written(tmp_path, monkeypatch):
     a, b = read_table(tmp_path / "sampled.csv"), read_table(tmp_path / "analytic.csv")
     tau = slice(1 + 5 * 7, 1 + 6 * 7)
     assert np.abs(a[:, tau] - b[:, tau]).max() <= 1e-7 * np.abs(b[:, tau]).max()   # "4e-8"
+
+
+def test_recorded_samples_with_jitter_or_a_sample_time_that_does_not_divide(tmp_path):
+    """Stamps with +-2 % jitter take their mean spacing; a sample time that does not divide
+    the span ends the motion at the last whole sample, on the very spline (compared with
+    the uncut one, evaluated by the engine's own trajectory code)."""
+    rng = np.random.default_rng(3)
+    t = np.arange(101) * 0.01 + rng.uniform(-2e-4, 2e-4, 101) * (np.arange(101) % 100 > 0)
+    y = np.column_stack([np.sin(t), np.cos(2 * t)])
+    lines = ["t,a,b"] + [f"{a!r},{b!r},{c!r}" for a, b, c in zip(t.tolist(), *y.T.tolist())]
+    (tmp_path / "rec.csv").write_text("\n".join(lines) + "\n")
+    jitter = ej.load_trajectory({"samples": str(tmp_path / "rec.csv")})
+    assert jitter.sample_time == pytest.approx((t[-1] - t[0]) / 100, rel=1e-12)
+    assert jitter.num_samples == 101
+    cut = ej.load_trajectory({"samples": str(tmp_path / "rec.csv"), "sample_time": 0.03})
+    steps = int(np.floor((t[-1] - t[0]) / 0.03))
+    assert cut.times[-1] == pytest.approx(t[0] + steps * 0.03, abs=1e-15)
+    assert cut.num_samples == steps + 1
+    k = cut.sample_times()
+    np.testing.assert_allclose(cut.evaluate(k)[:4], jitter.evaluate(k, left=True)[:4],
+                               rtol=1e-9, atol=1e-9)
+    with pytest.raises(ej.SpecError, match=r"a gap of 5 s between t = 0.5 and 5.5 s"):
+        gap = np.r_[np.arange(51) * 0.01, 5.5 + np.arange(50) * 0.01]
+        (tmp_path / "gap.csv").write_text(
+            "t,a,b\n" + "".join(f"{a!r},0,0\n" for a in gap.tolist()))
+        ej.load_trajectory({"samples": str(tmp_path / "gap.csv"), "sample_time": 0.01})
+
+
+@pytest.mark.parametrize("boundary", ["rest", "free"])
+def test_a_tolerance_fit_of_unevenly_spread_samples_halves_spans_by_their_samples(boundary):
+    """Dense samples, then sparse ones (20 times apart): spans halved in time would hold
+    no samples (an exactly singular least-squares problem); halved by their samples, the
+    fit meets the tolerance, checked against the samples and the smooth motion."""
+    from ejnea_cli.core.spline import fit
+    t = np.r_[np.linspace(0.0, 1.0, 1001), 1.0 + 0.02 * np.arange(1, 51)]
+    motion = lambda x: np.sin(np.pi * x / 2) ** 4              # at rest at t = 0 and 2
+    y = motion(t)[:, None]
+    f = fit(t, y, 1e-6, boundary)
+    traj = ej.load_trajectory({"name": "x", "unit": "rad", "sample_time": 0.01,
+                               "waypoints": [{"time": float(a), "position": k[0].tolist(),
+                                              "velocity": k[1].tolist(),
+                                              "acceleration": k[2].tolist(),
+                                              "jerk": k[3].tolist()}
+                                             for a, k in zip(f.times, f.knots)]})
+    assert not f.interpolated and np.abs(traj.evaluate(t)[0] - y).max() <= 1e-6
+    grid = np.linspace(0, 2, 2001)
+    assert np.abs(traj.evaluate(grid)[0, :, 0] - motion(grid)).max() < 1e-5

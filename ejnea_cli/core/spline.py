@@ -46,6 +46,7 @@ from scipy.sparse import csc_array, csr_array
 from scipy.sparse.linalg import splu
 
 from .registry import BOUNDARIES
+from .trajectory import Trajectory
 
 K = 7                    # spline degree: septic
 END_ORDERS = (1, 2, 3)   # derivatives that `rest` sets to zero, and a via motion's ends fix
@@ -109,6 +110,8 @@ def _within(t, y, tolerance, rest) -> BSpline | None:
     breaks = np.array([t[0], t[-1]])
     while True:
         spline, fitted = _least_squares(t, y, breaks, rest)
+        if spline is None:
+            return None
         miss = np.abs(fitted - y).max(axis=1) > tolerance               # (n,)
         if not miss.any():
             return spline
@@ -118,7 +121,10 @@ def _within(t, y, tolerance, rest) -> BSpline | None:
         split = bad[count[bad] >= 2 * MIN_SPAN_SAMPLES]
         if len(split) < len(bad):
             return None
-        breaks = np.sort(np.concatenate([breaks, 0.5 * (breaks[split] + breaks[split + 1])]))
+        # halve each by its samples, not its time: both halves keep MIN_SPAN_SAMPLES
+        first = np.searchsorted(span, split)                  # span is sorted, like t
+        middle = first + count[split] // 2
+        breaks = np.sort(np.concatenate([breaks, 0.5 * (t[middle - 1] + t[middle])]))
 
 
 def _clamped(breaks) -> np.ndarray:
@@ -130,14 +136,17 @@ def _clamped(breaks) -> np.ndarray:
 def _least_squares(t, y, breaks, rest):
     """min sum |s(t_i) - y_i|^2 over septic splines s with these breakpoints; with `rest`
     over those whose first four and last four coefficients are equal (c = P c').
-    Returns s and s(t) (n, N)."""
+    Returns s and s(t) (n, N), or (None, None) when the samples do not determine s."""
     knots = _clamped(breaks)
     B = BSpline.design_matrix(t, knots, K)                   # (n, m) sparse, K+1 per row
     m = B.shape[1]
     tie = _tied_ends(m) if rest else np.arange(m)             # column of c' behind each c
     A = csr_array((B.data, tie[B.indices], B.indptr), shape=(B.shape[0], tie[-1] + 1))  # B P
     normal = csc_array(A.T.tocsr() @ A)                       # banded, bandwidth K
-    c = splu(normal, permc_spec="NATURAL").solve(np.asarray(A.T @ y))
+    try:
+        c = splu(normal, permc_spec="NATURAL").solve(np.asarray(A.T @ y))
+    except RuntimeError:          # exactly singular: too few samples under some B-spline
+        return None, None
     return BSpline(knots, c[tie], K), A @ c
 
 
@@ -157,3 +166,15 @@ def _as_fit(spline, t, y, rest, interpolated) -> Fit:
         knots[0, 1:] = knots[-1, 1:] = 0.0
     residual = np.abs(spline(t) - y).max(axis=0)
     return Fit(times=breaks, knots=knots, residual=residual, interpolated=interpolated)
+
+
+def cut(f: Fit, end) -> Fit:
+    """The fit up to `end` (inside its span): the breakpoints before it, then `end` with
+    the spline's value and first three derivatives there.  A degree-7 piece is fixed by
+    those at its two ends, so the piece ending at `end` is the very polynomial it was."""
+    whole = Trajectory(name="", unit="rad", sample_time=1.0, times=f.times, knots=f.knots)
+    at = whole.evaluate(np.array([end]), left=True)[:4, 0]          # (4, N)
+    keep = f.times < end
+    return Fit(times=np.append(f.times[keep], end),
+               knots=np.concatenate([f.knots[keep], at[None]]),
+               residual=f.residual, interpolated=f.interpolated)

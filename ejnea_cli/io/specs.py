@@ -776,7 +776,8 @@ def _boundary(node: Node, value) -> str:
     return value
 
 
-UNIFORM = 1e-6     # sample spacings within this fraction of their mean count as uniform
+UNIFORM = 0.05     # sample spacings within this fraction of their mean count as uniform
+GAP = 100          # a spacing this many times the median one is a gap no fit can bridge
 
 
 def fit_samples(samples: Samples, ref, tolerance, boundary, sample_time=None):
@@ -787,15 +788,28 @@ def fit_samples(samples: Samples, ref, tolerance, boundary, sample_time=None):
     if n < need:
         raise ref.error("samples", f"{samples.path} holds {n} sample{'s' * (n != 1)}; a "
                                    f"'{boundary}' fit needs at least {need}")
+    d = np.diff(samples.t)
+    gap = int(np.argmax(d))
+    if d[gap] > GAP * np.median(d):
+        raise ref.error("samples", f"{samples.path}: a gap of {d[gap]:.6g} s between t = "
+                                   f"{samples.t[gap]:.9g} and {samples.t[gap + 1]:.9g} s "
+                                   f"(over {GAP} times the median spacing "
+                                   f"{np.median(d):.6g} s): no fit knows the motion there")
     if sample_time is None:
         sample_time = _own_spacing(samples, ref)
     with np.errstate(all="ignore"):
-        return spline.fit(samples.t, samples.y, tolerance, boundary), sample_time
+        fitted = spline.fit(samples.t, samples.y, tolerance, boundary)
+    span = samples.t[-1] - samples.t[0]
+    steps = np.floor(span / sample_time * (1 + 1e-12))
+    if steps >= 1 and abs(span / sample_time - round(span / sample_time)) > 1e-9 * steps:
+        fitted = spline.cut(fitted, samples.t[0] + steps * sample_time)   # whole samples
+    return fitted, sample_time
 
 
 def _own_spacing(samples: Samples, ref) -> float:
-    """The samples' spacing when uniform (rounded to 12 digits when that still divides
-    the span), else an error asking for sample_time."""
+    """The samples' mean spacing when uniform, jitter (a recorder's stamps) within
+    UNIFORM of it (rounded to 12 digits when that still divides the span), else an
+    error asking for sample_time."""
     d = np.diff(samples.t)
     span = samples.t[-1] - samples.t[0]
     dt = span / len(d)
