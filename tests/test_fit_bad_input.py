@@ -76,6 +76,18 @@ def two_topics(path):
         w.finish()
 
 
+def wrong_schema(path):
+    """A channel that says JointState, with a schema of other fields (from the probe)."""
+    from mcap_ros2.writer import Writer
+
+    with open(path, "wb") as f:
+        w = Writer(f)
+        schema = w.register_msgdef("sensor_msgs/msg/JointState", "int32 x\n")
+        for k in range(10):
+            w.write_message("/joint_states", schema, {"x": k}, log_time=k, publish_time=k)
+        w.finish()
+
+
 def no_joint_topic(path):
     from mcap_ros2.writer import Writer
 
@@ -136,6 +148,11 @@ CASES = [
     ("mcap-unknown-joint", {"s.mcap": joint_states},
      {"samples": "s.mcap", "joints": ["shoulder", "wrist"]}, "spec", "joints[1]",
      "no joint 'wrist'"),
+    ("mcap-schema-of-other-fields", {"s.mcap": wrong_schema}, {"samples": "s.mcap"}, "s.mcap",
+     "topic /joint_states", "its messages are not sensor_msgs/msg/JointState as ROS 2"),
+    ("mcap-joint-named-twice", {"s.mcap": lambda p: joint_states(p, names=("shoulder",
+                                                                          "shoulder"))},
+     {"samples": "s.mcap"}, "s.mcap", "/joint_states message 0", "names joint 'shoulder' twice"),
     ("mcap-message-lacks-joint", {"s.mcap": lambda p: joint_states(p, drop_at=4)},
      {"samples": "s.mcap"}, "s.mcap", "/joint_states message 4", "lacks joint 'elbow'"),
     ("topic-for-csv", {"s.csv": GOOD_CSV}, {"samples": "s.csv", "topic": "/js"}, "spec",
@@ -224,7 +241,8 @@ def test_bad_samples_in_a_real_process_write_nothing(tmp_path, case):
 @pytest.mark.parametrize("args, field, fragment", [
     (["--joints", "shoulder,nope"], "--joints", "no joint column 'nope'"),
     (["--topic", "/x"], "--topic", "only for MCAP samples"),
-    (["--sample-time", "0.07"], "--sample-time", "does not divide"),
+    (["--sample-time", "nan"], "--sample-time", "must be a finite number, got nan"),
+    (["--tolerance", "inf"], "--tolerance", "must be a finite number, got inf"),
     (["--boundary", "rest", "--tolerance", "-1"], "--tolerance", "-1.0 is not in the range"),
 ])
 def test_ejnea_fit_names_the_option(tmp_path, args, field, fragment):
@@ -235,7 +253,7 @@ def test_ejnea_fit_names_the_option(tmp_path, args, field, fragment):
     samples.write_text(csv_text())
     out = tmp_path / "fit.yaml"
     r = CliRunner().invoke(main, ["fit", str(samples), "-o", str(out), *args])
-    assert r.exit_code == (2 if field == "--tolerance" else 1), r.output
+    assert r.exit_code == (2 if "finite" in fragment or field == "--tolerance" else 1), r.output
     line, = r.stderr.splitlines()
     assert field in line and fragment in line, line
     if r.exit_code == 1:
@@ -252,3 +270,26 @@ def test_ejnea_fit_in_a_real_process_writes_nothing(tmp_path):
     assert proc.stderr.splitlines() == [f"error: {samples}: line 7, column elbow: not a "
                                         "number: 'x'"]
     assert not out.exists()
+
+
+def test_a_fit_whose_spec_would_be_too_large_to_read_back_is_refused(tmp_path, monkeypatch):
+    """`ejnea fit` writes only what ejnea reads back: a spec within the spec size limit
+    (made small here, so a small fit exceeds it)."""
+    from click.testing import CliRunner
+
+    from ejnea_cli.app import commands
+    from ejnea_cli.app.cli import main
+    monkeypatch.setattr(commands, "MAX_INPUT_BYTES", 2000)
+    (tmp_path / "s.csv").write_text(csv_text(40))
+    r = CliRunner().invoke(main, ["fit", str(tmp_path / "s.csv"), "-o", str(tmp_path / "f.yaml")])
+    assert r.exit_code == 1 and "would exceed the 0 MB that a spec may have" in r.stderr
+    assert not (tmp_path / "f.yaml").exists()
+
+
+def test_a_result_sent_to_stdout_is_not_followed_by_its_summary_there(tmp_path):
+    (tmp_path / "s.csv").write_text(csv_text())
+    r = subprocess.run([sys.executable, "-m", "ejnea_cli", "fit", "s.csv", "-o", "/dev/stdout"],
+                       cwd=tmp_path, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith("# Written by `ejnea fit`") and "wrote /dev/stdout" not in r.stdout
+    assert r.stderr.startswith("wrote /dev/stdout: ")

@@ -3,6 +3,7 @@ have the commands' names and parameters)."""
 from __future__ import annotations
 
 import json
+import math
 import os
 import sys
 from contextlib import contextmanager
@@ -19,6 +20,7 @@ from ..core.model import Robot
 from ..core.nominal import check_at_rest, check_pair, feedforward_chunks
 from ..core.registry import (MODE_HOLD_LIMIT, MODE_STEP_LIMIT, PD_FEEDFORWARDS, POLES,
                              POLES_RANGE, TRACK, VERSION)
+from ..io.inputs import MAX_INPUT_BYTES
 from ..io.results import atomic_file, output_format, output_target, refuse_inputs
 from ..io.specs import (load_any, load_gains, load_robot, load_trajectory,
                         read_yaml, retimed_text, sampled_trajectory, trajectory_from_mapping,
@@ -63,7 +65,7 @@ def retime(robot, trajectory, output, margin):
               f"'{rob.name}'{held}: every time x {res.s:.6g}")
     with atomic_file(output) as f:
         f.write(retimed_text(data, res.trajectory, header))
-    click.echo(f"wrote {output}: s = {res.s:.4g}, duration {span * res.s:.6g} s (was "
+    said(output, f"wrote {output}: s = {res.s:.4g}, duration {span * res.s:.6g} s (was "
                f"{span:g} s); binding: {res.binding.binding_text()}")
 
 
@@ -130,15 +132,38 @@ def describe_pair(robot, traj):
 
 def fit(samples, output, tolerance, boundary, unit, joints, topic, sample_time):
     ref = CommandLine(samples)
+    for option, value in (("--tolerance", tolerance), ("--sample-time", sample_time)):
+        if value is not None and not math.isfinite(value):
+            raise click.BadParameter(f"must be a finite number, got {value}", param_hint=option)
     names = [j.strip() for j in joints.split(",")] if joints is not None else None
     if names is not None and not all(names):
         raise ref.error("joints", f"expected names separated by commas, got {joints!r}")
     refuse_inputs(output, [samples])
     traj = sampled_trajectory(ref, samples, os.path.splitext(os.path.basename(samples))[0],
                               unit, tolerance, boundary, names, topic, sample_time)
+    text = waypoints_text(traj, fit_comment(traj))
+    if len(text) > MAX_INPUT_BYTES:
+        raise OutputError(f"{output}: the fit has {len(traj.times)} knots; their waypoints "
+                          f"spec ({len(text) / 2**20:.0f} MB) would exceed the "
+                          f"{MAX_INPUT_BYTES // 2**20} MB that a spec may have: fit with a "
+                          "tolerance (fewer knots), or use the samples spec itself")
     with atomic_file(output) as f:
-        f.write(waypoints_text(traj, fit_comment(traj)))
-    click.echo(f"wrote {output}: {fit_line(traj)}")
+        f.write(text)
+    said(output, f"wrote {output}: {fit_line(traj)}")
+
+
+def said(output, line):
+    """The line that says what was written: on stdout, unless the output itself went to
+    stdout (`-o /dev/stdout`), where it would join the data: then on stderr."""
+    click.echo(line, err=_is_stdout(output))
+
+
+def _is_stdout(output) -> bool:
+    try:
+        a, b = os.stat(output), os.fstat(sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError):
+        return False
+    return (a.st_dev, a.st_ino) == (b.st_dev, b.st_ino)
 
 
 class CommandLine:

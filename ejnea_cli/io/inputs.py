@@ -11,7 +11,7 @@ import os
 import stat
 
 MAX_INPUT_BYTES = 64 * 2**20     # a spec or URDF file (documented in the README)
-MAX_SAMPLES_BYTES = 2**30        # a samples file (CSV or MCAP) of a trajectory spec
+MAX_SAMPLES_BYTES = 256 * 2**20  # a samples file (CSV or MCAP): ~1.6 million 7-joint rows
 
 _KINDS = ((stat.S_ISFIFO, "a FIFO"),
           (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
@@ -32,6 +32,9 @@ def read_input(path, limit=MAX_INPUT_BYTES, what="a spec or URDF file") -> bytes
         if not stat.S_ISREG(mode):
             kind = next((name for test, name in _KINDS if test(mode)), "a special file")
             raise NotARegularFile(errno.EINVAL, f"is {kind}, not a regular file", str(path))
+        if os.fstat(fd).st_size > limit:
+            raise NotARegularFile(errno.EFBIG, f"larger than {limit // 2**20} MB, the limit "
+                                               f"for {what}", str(path))
     except BaseException:
         os.close(fd)
         raise

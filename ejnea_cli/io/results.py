@@ -166,6 +166,8 @@ def atomic_file(path):
         try:
             with open(path, "wb") as f:
                 yield f
+        except BrokenPipeError:          # the reader went away: the command ends quietly
+            raise
         except OSError as e:
             if e.filename in (None, str(path)):
                 raise OutputError(f"{path}: cannot write: {e.strerror or e}") from None

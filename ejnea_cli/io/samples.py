@@ -80,7 +80,7 @@ def _read_csv(data: bytes, path, ref, joints) -> Samples:
         text = data.decode("utf-8")
     except UnicodeDecodeError:
         raise SpecError(path, None, "not a text (UTF-8) CSV file") from None
-    header, _, body = text.partition("\n")
+    header, _, body = text.removeprefix("\ufeff").partition("\n")   # a BOM, as Excel writes
     names = [c.strip() for c in header.split(",")]
     if TIME_COLUMN not in names:
         raise SpecError(path, "line 1", f"no time column '{TIME_COLUMN}' (columns: "
@@ -155,8 +155,9 @@ def _check_times(t, path, where):
     if (d <= 0).any():
         k = int(np.flatnonzero(d <= 0)[0]) + 1
         what = "repeats" if d[k - 1] == 0 else "is before"
-        raise SpecError(path, where(k), f"time {t[k]!r} s {what} the one before ({t[k - 1]!r} "
-                                        "s): times must strictly increase")
+        raise SpecError(path, where(k), f"time {float(t[k])!r} s {what} the one before "
+                                        f"({float(t[k - 1])!r} s): times must strictly "
+                                        "increase")
 
 
 # ---- MCAP ------------------------------------------------------------------------------
@@ -177,11 +178,14 @@ def _read_mcap(data: bytes, path, ref, joints, topic, robot_joints) -> Samples:
         raise SpecError(path, None, f"not a readable MCAP file: {e}") from None
     if not messages:
         raise SpecError(path, f"topic {topic}", "holds no messages")
+    read = _joint_states if types[topic] == JOINT_STATE else _joint_trajectory
+    try:
+        ns, rows, names = read(messages, path, topic, ref, joints, robot_joints)
+    except (AttributeError, TypeError) as e:      # a schema named so, of other fields
+        raise SpecError(path, f"topic {topic}", f"its messages are not {types[topic]} as "
+                                                f"ROS 2 defines it ({e})") from None
     if types[topic] == JOINT_STATE:
-        ns, rows, names = _joint_states(messages, path, topic, ref, joints, robot_joints)
         ns = ns - ns[0]
-    else:
-        ns, rows, names = _joint_trajectory(messages, path, topic, ref, joints, robot_joints)
     t = ns * 1e-9
     y = np.array(rows, dtype=float).reshape(len(t), len(names))
     bad = ~np.isfinite(y)
@@ -231,7 +235,10 @@ def _chosen_topic(types, topic, path, ref) -> str:
 
 def _picked(available, joints, robot_joints, path, where, ref) -> tuple:
     """The joint names to read: `joints`, else the robot's when all are available, else
-    all available, in their order."""
+    all available, in their order.  A name given twice in the messages is an error."""
+    twice = next((n for i, n in enumerate(available) if n in available[:i]), None)
+    if twice is not None:
+        raise SpecError(path, where, f"names joint {echo(twice)} twice")
     if joints is not None:
         for i, j in enumerate(joints):
             if j not in available:
