@@ -367,6 +367,8 @@ BAD_LIMITS = [
      "expected a number, got a list"),
     ("joints.0.limits.position", [1, -1], "joints[0].limits.position",
      "lower 1 must be below upper -1"),
+    ("joints.0.limits.position", [-1e308, 1e308], "joints[0].limits.position",
+     "the range -1e+308..1e+308 is too wide for double precision"),
     ("joints.0.limits.position", [1, "x"], "joints[0].limits.position[1]", "not a number"),
     ("joints.0.limits.position", [1], "joints[0].limits.position", "expected 2 numbers"),
     ("joints.0.limits.velocty", 1, "joints[0].limits.velocty", "did you mean 'velocity'"),
@@ -505,3 +507,24 @@ def test_retime_of_samples_writes_the_waypoints_of_the_scaled_fit(tmp_path):
     s = check_answer(ej.load_robot(LWR), ej.load_trajectory(samples), out)
     bound = 35 / 16 * 200 / 4 / 110          # its j1 speed, as for the polynomial it samples
     assert bound * 0.999 <= s <= bound * 1.005 + 0.01 / 4 and f"s = {s:.4g}" in stdout
+
+
+def test_retime_of_a_motion_out_of_range_is_refused_at_once(tmp_path, monkeypatch):
+    """Positions do not scale: no search at all (the feedforward is never computed), the
+    position named; a motion fast enough at the smallest scaling says so."""
+    from ejnea_cli.core import limits
+    calls = []
+    monkeypatch.setattr(limits, "feedforward_at", lambda *a, **k: calls.append(1) / 0)
+    (tmp_path / "far.yaml").write_text("unit: deg\nduration: 4.0\nsample_time: 0.01\n"
+                                       "start: [0, 0, 0, 0, 0, 0, 0]\n"
+                                       "goal: [175, 10, 10, 10, 10, 10, 10]\n")
+    r = run("retime", LWR, tmp_path / "far.yaml", "-o", tmp_path / "x.yaml")
+    assert r.exit_code == 1 and not calls and not (tmp_path / "x.yaml").exists()
+    assert "no time scaling keeps every limit: j1 q 3.054 rad outside -2.967..2.967" in r.stderr
+    assert "whatever the scaling" in r.stderr
+    monkeypatch.undo()
+    (tmp_path / "slow.yaml").write_text("unit: deg\nduration: 1000.0\nsample_time: 0.5\n"
+                                        "start: [0, 0, 0, 0, 0, 0, 0]\n"
+                                        "goal: [10, 10, 10, 10, 10, 10, 10]\n")
+    out, stdout = retimed(tmp_path, LWR, tmp_path / "slow.yaml")
+    assert "s = 0.01 is the smallest scaling searched, so faster may still work" in stdout

@@ -49,6 +49,9 @@ def feedforward(robot, trajectory, output, fmt, profile, plot_to, check_limits=F
         sys.exit(LIMITS_EXCEEDED)
 
 
+RETIME_NOTICE = 100_000     # samples from which retime says that it is searching
+
+
 def retime(robot, trajectory, output, margin):
     """The shortest uniform time scaling that keeps every limit (core.limits.retime),
     written as the trajectory's own spec form."""
@@ -58,6 +61,9 @@ def retime(robot, trajectory, output, margin):
     data, source, base = read_yaml(trajectory, "trajectory")
     traj = trajectory_from_mapping(data, source, base, rob.joint_names)
     refuse_inputs(output, [robot, trajectory, rob.source.get("urdf"), traj.source.get("samples")])
+    if traj.num_samples > RETIME_NOTICE:
+        click.echo(f"retime: searching; each try computes the feedforward of "
+                   f"{traj.num_samples} samples (a few hundred tries at most)", err=True)
     res = limits_mod.retime(rob, traj, margin)
     span = traj.times[-1] - traj.times[0]
     held = f" with margin {margin:g}" if margin else ""
@@ -65,8 +71,10 @@ def retime(robot, trajectory, output, margin):
               f"'{rob.name}'{held}: every time x {res.s:.6g}")
     with atomic_file(output) as f:
         f.write(retimed_text(data, res.trajectory, header))
+    why = (f"s = {res.s:.4g} is the smallest scaling searched, so faster may still work"
+           if res.at_bound else f"binding: {res.binding.binding_text()}")
     said(output, f"wrote {output}: s = {res.s:.4g}, duration {span * res.s:.6g} s (was "
-               f"{span:g} s); binding: {res.binding.binding_text()}")
+               f"{span:g} s); {why}")
 
 
 def plot(result, output, fmt, which, robot):

@@ -219,6 +219,7 @@ class Retimed:
     s: float                   # the scaling of the written motion (duration rounded up)
     trajectory: Trajectory     # the motion scaled by s
     check: LimitCheck          # its limits at its own samples (with the margin)
+    at_bound: bool = False     # s is the smallest scaling searched (S_MIN): faster may work
 
     @property
     def binding(self) -> Peak:
@@ -248,6 +249,7 @@ def retime(robot: Robot, traj: Trajectory, margin: float = 0.0) -> Retimed:
     if not 0.0 <= margin < 1.0:
         raise ValueError(f"margin: must be in [0, 1), got {margin:g}")
     phases, allowed = _Phases(robot, traj), 1.0 - margin
+    _positions_hold(robot, traj, phases, margin)
 
     def feasible(s):            # the check's bands are shrunk by the margin already
         return phases.check(s, margin, stop_above=1.0).worst_use <= 1.0
@@ -269,7 +271,29 @@ def retime(robot: Robot, traj: Trajectory, margin: float = 0.0) -> Retimed:
         while hi / lo > RESOLUTION:
             mid = math.sqrt(lo * hi)
             lo, hi = (lo, mid) if feasible(mid) else (mid, hi)
-    return _rounded(robot, traj, hi, margin)
+    res = _rounded(robot, traj, hi, margin)
+    return res if lo is not None or hi > S_MIN else Retimed(res.s, res.trajectory, res.check, True)
+
+
+def _positions_hold(robot, traj, phases, margin):
+    """Positions do not scale with s: a motion outside a joint's range is refused at
+    once, not after a search of every scaling."""
+    check = LimitCheck(robot, margin)
+    check.defined[1:] = False                        # the position bands only
+    if not check.defined.any():
+        return
+    for t, qs in phases.chunks():
+        check.update(_Positions(t, qs[0]))
+    bad = check.exceeded()
+    if bad:
+        raise SpecError(traj.source.get("file", "<trajectory>"), None,
+                        f"no time scaling keeps every limit: {bad[0].exceeded_text()}, "
+                        "whatever the scaling (positions do not scale with time)")
+
+
+class _Positions(NamedTuple):
+    t: np.ndarray
+    q: np.ndarray
 
 
 def _rounded(robot, traj, s, margin) -> Retimed:

@@ -386,6 +386,9 @@ def limits(node: Node, fields: dict) -> dict:
             lower, upper = (_limit_number(pos, i, positive=False) for i in range(2))
             if not lower < upper:
                 raise node.error(key, f"lower {lower:g} must be below upper {upper:g}")
+            if not math.isfinite(upper - lower):
+                raise node.error(key, f"the range {lower:g}..{upper:g} is too wide for double "
+                                      "precision")
             value = (lower, upper)
         else:
             raw = [raw]
