@@ -15,7 +15,7 @@ from .core.registry import VERSION as __version__
 
 _LAZY = {
     "load_robot": "io.specs", "load_trajectory": "io.specs", "SpecError": "core.errors",
-    "OutputError": "core.errors", "read_result": "io.results",
+    "OutputError": "core.errors", "read_result": "io.reading", "Result": "io.reading",
     "Robot": "core.model", "Model": "core.model", "from_dh": "core.model",
     "Trajectory": "core.trajectory",
     "ejnea": "core.engine", "ejnea2": "core.engine", "ejnea3": "core.engine",

@@ -220,25 +220,68 @@ def test_cli_robot_option_supplies_types_for_a_csv(tmp_path):
 
 # ---- decimation ------------------------------------------------------------------------
 
-def test_collector_decimates_a_stream_like_decimate_indices():
+def brute_envelope(t, y, buckets, span=None):
+    """The decimated rows `decimate.Envelope` must give, computed bucket by bucket with
+    plain numpy: per bucket that holds samples, its first sample, its min and max (in the
+    order they first occur) and its last sample, at times first, 1/3, 2/3, last."""
+    t, y = np.asarray(t, float), np.asarray(y, float)
+    t0, t1 = span or (t[0], t[-1])
+    b = np.clip(np.floor((t - t0) * buckets / (t1 - t0)), 0, buckets - 1).astype(int)
+    ts, rows = [], []
+    for k in np.unique(b):
+        sel = np.flatnonzero(b == k)
+        first, last = sel[0], sel[-1]
+        ts += list(t[first] + (t[last] - t[first]) * np.arange(4) / 3)
+        seg = y[sel]
+        lo, hi = seg.min(axis=0), seg.max(axis=0)
+        lo_first = seg.argmin(axis=0) <= seg.argmax(axis=0)
+        rows += [y[first], np.where(lo_first, lo, hi), np.where(lo_first, hi, lo), y[last]]
+    return np.array(ts), np.array(rows)
+
+
+def test_envelope_keeps_short_series_whole_and_long_ones_as_brute_force_min_max():
+    from ejnea_cli.io.decimate import Envelope
+    rng = np.random.default_rng(5)
+    T, N = 50_003, 3
+    t = np.sort(rng.uniform(0, 7.0, T))                  # irregular times, some buckets empty
+    t[0], t[-1] = 0.0, 7.0
+    y = np.cumsum(rng.normal(size=(T, N)), axis=0)
+    y[31_337, 1] = 1e6                                    # a one-sample peak and dip
+    y[12, 2] = -1e6
+    env = Envelope(("y",), max_points=1000, span=(0.0, 7.0))
+    for a in range(0, T, 7000):                           # streamed in uneven chunks
+        env.add(t[a:a + 7000], {"y": y[a:a + 7000]})
+    tt, series = env.result()
+    want_t, want = brute_envelope(t, y, 250)
+    assert len(tt) <= 1000
+    np.testing.assert_array_equal(series["y"], want)
+    np.testing.assert_allclose(tt, want_t, rtol=0, atol=1e-12)
+    assert series["y"][:, 1].max() == 1e6 and series["y"][:, 2].min() == -1e6   # peaks kept
+    np.testing.assert_array_equal(series["y"][[0, -1]], y[[0, -1]])      # the ends exact
+    # at most max_points samples: kept as they are, chunked or not
+    env = Envelope(("y",), max_points=1000, span=lambda: pytest.fail("span not needed"))
+    env.add(t[:600], {"y": y[:600]})
+    env.add(t[600:1000], {"y": y[600:1000]})
+    tt, series = env.result()
+    np.testing.assert_array_equal(tt, t[:1000])
+    np.testing.assert_array_equal(series["y"], y[:1000])
+
+
+def test_collector_decimates_a_stream_like_the_envelope():
     total, width = 50_003, 3
     t = np.arange(total) * 1e-3
-    data = np.arange(total * width, dtype=float).reshape(total, width)
+    data = np.sin(np.arange(total * width, dtype=float).reshape(total, width) * 1e-3)
     chunks = [SimpleNamespace(t=t[a:a + 7000], **{q: data[a:a + 7000] * (j + 1)
                                                   for j, q in enumerate(plot.FEEDFORWARD_DRAWN)})
               for a in range(0, total, 7000)]
-    col = plot.Collector(total, max_points=1000)
+    col = plot.Collector((t[0], t[-1]), max_points=1000)
     assert list(col.watch(iter(chunks))) == chunks                  # passes chunks through
     tt, series = col.result()
-    idx = plot.decimate_indices(total, 1000)
-    assert len(idx) <= 1000 and idx[0] == 0 and idx[-1] == total - 1
-    np.testing.assert_array_equal(tt, t[idx])
+    assert len(tt) <= 1000
     for j, q in enumerate(plot.FEEDFORWARD_DRAWN):
-        np.testing.assert_array_equal(series[q], data[idx] * (j + 1))
-    # short results are kept whole, and decimating again changes nothing
-    assert len(plot.decimate_indices(401)) == 401
-    assert len(plot.decimate_indices(len(idx), 1000)) == len(idx)
-    assert len(plot.decimate_indices(10 ** 6)) <= plot.MAX_POINTS
+        want_t, want = brute_envelope(t, data * (j + 1), 250)
+        np.testing.assert_array_equal(series[q], want)
+        np.testing.assert_allclose(tt, want_t, rtol=0, atol=1e-12)
 
 
 # ---- command line ----------------------------------------------------------------------
@@ -343,7 +386,10 @@ def test_feedforward_plot_draws_the_computed_result(tmp_path, monkeypatch):
         assert "planar-2r" in title and "planar-2r-waypoints" in title
 
 
-def test_feedforward_plot_decimates_long_results(tmp_path, monkeypatch):
+def test_feedforward_plot_and_plot_decimate_long_results_alike(tmp_path, monkeypatch):
+    """feedforward --plot (decimating the computed chunks) and `ejnea plot` of the CSV
+    and the MCAP (decimating while reading) draw the same envelope, the brute-force
+    min/max of the data over MAX_POINTS / 4 buckets."""
     drawn = []
     save = plot.save
     monkeypatch.setattr(plot, "save", lambda figs, *a, **k: save(drawn.extend(figs) or figs, *a, **k))
@@ -351,14 +397,20 @@ def test_feedforward_plot_decimates_long_results(tmp_path, monkeypatch):
     out = tmp_path / "planar.csv"
     r = run("feedforward", PLANAR, PLANAR_TRAJ, "-o", out, "--plot", tmp_path / "all.pdf")
     assert r.exit_code == 0, r.output
+    assert run("feedforward", PLANAR, PLANAR_TRAJ, "-o", tmp_path / "planar.mcap").exit_code == 0
     assert pdf_pages((tmp_path / "all.pdf").read_bytes()) == 5
-    t, series, _ = plot.load(out)                             # 701 samples in the file
-    idx = plot.decimate_indices(len(t), 100)
-    assert len(t) == 701 and len(idx) <= 100
-    for k, fig in enumerate(drawn, start=1):
+    t, series, _ = ejnea_cli.read_result(out)                 # 701 samples in the file
+    assert len(t) == 701
+    for path in (tmp_path / "planar.csv", tmp_path / "planar.mcap"):
+        assert run("plot", path, "-o", tmp_path / f"{path.suffix[1:]}.pdf").exit_code == 0
+    assert len(drawn) == 15
+    for n, fig in enumerate(drawn):
+        k = n % 5 + 1
         for line, want in zip(joint_lines(fig), expected(series, k, [False, False])):
-            np.testing.assert_array_equal(line.get_xdata(), t[idx])
-            np.testing.assert_array_equal(line.get_ydata(), want[idx])
+            want_t, want_y = brute_envelope(t, want[:, None], 25)
+            assert len(line.get_xdata()) == 100
+            np.testing.assert_allclose(line.get_xdata(), want_t, rtol=0, atol=1e-12)
+            np.testing.assert_array_equal(line.get_ydata(), want_y[:, 0])
 
 
 def test_feedforward_with_a_bad_plot_target_writes_nothing(tmp_path):

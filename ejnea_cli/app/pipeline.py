@@ -50,7 +50,7 @@ def feedforward_to_file(robot, traj, output, fmt, attachments=(), plot_dir=None,
         if plot_dir is not None:
             from ..io import plot as plotting   # matplotlib loads only when figures are drawn
             plotting.target(plot_dir)           # a bad plot target fails before computing
-            collected = plotting.Collector(traj.num_samples)
+            collected = plotting.Collector((traj.times[0], traj.times[-1]))
             watched = collected.watch(watched)
         if stop is not None:
             watched = _stoppable(watched, stop)

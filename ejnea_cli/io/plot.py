@@ -48,7 +48,6 @@ from __future__ import annotations
 
 import io
 import math
-import warnings
 from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
@@ -59,7 +58,9 @@ from matplotlib.figure import Figure
 from ..core.errors import OutputError
 from ..core.limits import BOUNDS, bands
 from ..core.registry import FIGURE_FORMATS, kind_of
-from .results import atomic_file, read_result
+from .decimate import Envelope
+from .reading import open_result
+from .results import atomic_file
 
 # ---- line coding ---------------------------------------------------------------------
 
@@ -134,7 +135,8 @@ TRACK_DRAWN = ("q_d", "q", "e", "tau")
 KINDS = {"feedforward": FIGURES, "track": TRACK_FIGURES}
 KIND_NAMES = {"feedforward": "a feedforward result", "track": "a tracking result"}
 
-MAX_POINTS = 20_000      # per line by default; longer results are decimated (decimate_indices)
+MAX_POINTS = 20_000      # per line by default; longer results are decimated (decimate.Envelope)
+ABS = "|{}|"             # the series of |x| (drawn on a log axis), decimated on its own
 FIGSIZE = (8.0, 4.5)     # inches
 PNG_DPI = 150            # 1200 x 675 pixels
 LOG_FLOOR = 1e-16        # fig2_tracking_error_log: the floor's relative size and fallback
@@ -180,57 +182,46 @@ def log_floor(values) -> float:
     return float(max(pos.min(), LOG_FLOOR * pos.max()))
 
 
-def _stride(T: int, max_points: int | None) -> int:
-    max_points = MAX_POINTS if max_points is None else max_points
-    if max_points <= 0 or T <= max_points:
-        return 1
-    return math.ceil((T - 1) / (max(max_points, 2) - 1))
+def _max_points(max_points) -> int:
+    return MAX_POINTS if max_points is None else int(max_points)
 
 
-def decimate_indices(T: int, max_points: int | None = None) -> np.ndarray:
-    """Sample indices kept of T samples: every s-th one, s = ceil((T - 1) / (max_points -
-    1)), and the last sample always; at most max_points, so decimating twice changes
-    nothing.  All of them if T <= max_points or max_points is 0; None means MAX_POINTS."""
-    s = _stride(T, max_points)
-    idx = np.arange(0, T, s)
-    if s == 1:
-        return idx
-    return idx if idx[-1] == T - 1 else np.append(idx, T - 1)
+def decimated(t, series, names, max_points=None, span=None):
+    """(t, {name: series[name]}) with at most max_points rows (None: MAX_POINTS, 0:
+    all): as they are when short enough, else the min/max envelope of
+    `decimate.Envelope` over `span` (default t's first and last)."""
+    t = np.asarray(t, float)
+    env = Envelope(names, _max_points(max_points),
+                   span if span is not None else (lambda: (t[0], t[-1])))
+    env.add(t, {q: np.asarray(series[q], float) for q in names})
+    return env.result()
 
 
 class Collector:
-    """Keeps the plotted quantities of a streamed result, decimated like
-    `decimate_indices(total, max_points)`, while the chunks pass through:
+    """Keeps the plotted quantities of a streamed feedforward result, decimated while
+    the chunks pass through (`decimate.Envelope` over `span`, the result's first and last
+    t), as `ejnea plot` decimates the file:
 
-        col = Collector(traj.num_samples)
+        col = Collector((traj.times[0], traj.times[-1]))
         write_result(out, fmt, col.watch(chunks), ...)
         figs = figures(*col.result(), meta_for(robot, traj))
     """
 
-    def __init__(self, total: int, max_points: int | None = None):
-        self.total = int(total)
-        self.stride = _stride(self.total, max_points)
+    def __init__(self, span, max_points: int | None = None):
+        self.envelope = Envelope(FEEDFORWARD_DRAWN, _max_points(max_points), span)
         self.seen = 0
-        self._t, self._parts = [], {q: [] for q in FEEDFORWARD_DRAWN}
 
     def watch(self, chunks):
         for part in chunks:
-            n = len(part.t)
-            keep = np.arange((-self.seen) % self.stride, n, self.stride)
-            if self.seen + n == self.total and (keep.size == 0 or keep[-1] != n - 1):
-                keep = np.append(keep, n - 1)
-            self._t.append(np.asarray(part.t)[keep])
-            for q in FEEDFORWARD_DRAWN:
-                self._parts[q].append(np.asarray(getattr(part, q))[keep])
-            self.seen += n
+            self.envelope.add(part.t, {q: getattr(part, q) for q in FEEDFORWARD_DRAWN})
+            self.seen += len(part.t)
             yield part
 
     def result(self):
         """(t, {quantity: (T', N)}) of the samples kept."""
-        if not self._t:
+        if not self.seen:
             raise ValueError("no samples collected")
-        return (np.concatenate(self._t),
-                {q: np.concatenate(v) for q, v in self._parts.items()})
+        return self.envelope.result()
 
 
 def meta_for(robot, traj=None, kind=None, mode=None) -> dict:
@@ -285,8 +276,10 @@ def figures(t, series, meta=None, figures=None, max_points=None) -> list:
     `fig.axes[1]` (right axis); in fig4_link_positions each joint has two lines, its q_d
     band (gid 'q_d') and then its q (gid 'q').  meta['limits'] ({quantity: (lower,
     upper)}, `limit_lines`) adds a thin dashed line of the joint's colour at each finite
-    limit of the quantity drawn (gid 'limit', after the joints' lines).  Lines longer than max_points are decimated
-    (`decimate_indices`; None: MAX_POINTS, 0: never)."""
+    limit of the quantity drawn (gid 'limit', after the joints' lines).  Series longer
+    than max_points samples (None: MAX_POINTS, 0: never) are decimated to their min/max
+    envelope (`decimated`, `decimate.Envelope`); the series '|e|' (ABS), when given, is
+    what the log figure draws (the envelope of |e|, which that of e does not give)."""
     meta = meta or {}
     kind = kind_of(meta, series).name
     t = np.asarray(t, float)
@@ -300,18 +293,29 @@ def figures(t, series, meta=None, figures=None, max_points=None) -> list:
         raise ValueError(f"{N} joints in the data but {len(names)} joint names and "
                          f"{len(types)} joint types")
     prismatic = np.array([ty == "prismatic" for ty in types], bool)
-    idx = decimate_indices(len(t), max_points)
+    series = dict(series)
+    for spec in wanted:
+        if spec.draw == "log" and ABS.format(spec.quantity) not in series:
+            series[ABS.format(spec.quantity)] = np.abs(np.asarray(series[spec.quantity], float))
+    drawn = sorted({_series_of(spec) for spec in wanted}
+                   | ({"q_d"} if any(s.draw == "tracking" for s in wanted) else set()))
+    t, series = decimated(t, series, drawn, max_points)
     title_subject = _plain(subject(meta))
     figs = []
     for spec in wanted:
-        data = np.asarray(series[spec.quantity], float)[idx]
-        desired = np.asarray(series["q_d"], float)[idx] if spec.draw == "tracking" else None
-        fig = _figure(spec, t[idx], data, names, prismatic, title_subject, desired)
+        data = series[_series_of(spec)]
+        desired = series["q_d"] if spec.draw == "tracking" else None
+        fig = _figure(spec, t, data, names, prismatic, title_subject, desired)
         bounds = (meta.get("limits") or {}).get(spec.quantity)
         if bounds is not None and spec.draw != "log":
             _limit_lines(fig, spec, bounds, prismatic)
         figs.append(fig)
     return figs
+
+
+def _series_of(spec) -> str:
+    """The series a figure draws: its quantity, or |quantity| on a log axis."""
+    return ABS.format(spec.quantity) if spec.draw == "log" else spec.quantity
 
 
 def _limit_lines(fig, spec, bounds, prismatic):
@@ -418,10 +422,13 @@ def plot_result(result, robot, traj=None, out="plots", fmt=None, which=None,
 
 # ---- reading a result file -----------------------------------------------------------
 
-def load(path, robot=None):
+def load(path, robot=None, max_points=None):
     """(t, series, meta) of an ejnea result file (CSV or MCAP) for `figures`, checked to
     hold every plotted quantity of its kind; raises OutputError (one line naming the file)
-    otherwise.
+    otherwise.  The file is read in chunks and decimated while it is read (`decimated`:
+    as it is up to max_points samples, None: MAX_POINTS, 0: never; beyond, the min/max
+    envelope), so its length does not matter; a tracking result's series also hold
+    '|e|' (ABS), the envelope of |e| for the log figure.
 
     meta has kind ('feedforward' | 'track'), robot, trajectory, joint_names, joint_types
     and file; a tracking result's MCAP also mode ('closed loop' | 'open loop').  MCAP
@@ -437,26 +444,35 @@ def load(path, robot=None):
                           "or a bag directory of 'ejnea feedforward --profile ros2')")
     if path.suffix.lower() == ".csv" and path.is_file() and _header_only(path):
         raise OutputError(f"{path}: not an ejnea result file (no samples)")
-    with warnings.catch_warnings():          # e.g. numpy's 'no data': the error says it
-        warnings.simplefilter("ignore")
-        t, series, meta = read_result(path)
-    kind = "track" if "track" in (meta.get("kind"), kind_of(None, series).name) else "feedforward"
+    f = open_result(path)
+    meta = dict(f.meta)
+    kind = "track" if "track" in (meta.get("kind"), kind_of(None, f.names).name) else "feedforward"
     needed = quantities(kind)
-    missing = [q for q in needed if q not in series]
+    missing = [q for q in needed if q not in f.names]
     if missing and kind == "track":
         raise OutputError(f"{path}: a tracking result without {', '.join(missing)} (expected "
                           f"{', '.join(needed)} of 'ejnea track' or 'ejnea simulate')")
     if missing:
         raise OutputError(f"{path}: not an ejnea result file (no {', '.join(missing)})")
-    t = np.asarray(t, float)
-    if t.ndim != 1 or len(t) == 0:
+    extra = (ABS.format("e"),) if kind == "track" else ()
+    env = Envelope(needed + extra, _max_points(max_points), f.span)
+    where = (lambda k: f"line {k + 2}") if path.suffix.lower() == ".csv" else (
+        lambda k: f"sample {k + 1}")
+    seen, last, N = 0, -np.inf, None
+    for t, values in f.chunks(needed):
+        shapes = {values[q].shape for q in needed}
+        if len(shapes) != 1 or (N is not None and next(iter(shapes))[1] != N):
+            raise OutputError(f"{path}: not an ejnea result file (quantities of different sizes)")
+        N = next(iter(shapes))[1]
+        _check_finite(path, t, values, needed, last, lambda k: where(seen + k))
+        if extra:
+            values = dict(values)
+            values[extra[0]] = np.abs(values["e"])
+        env.add(t, values)
+        seen, last = seen + len(t), t[-1]
+    if not seen:
         raise OutputError(f"{path}: not an ejnea result file (no samples)")
-    shapes = {np.shape(series[q]) for q in needed}
-    if len(shapes) != 1 or len(next(iter(shapes))) != 2 or next(iter(shapes))[0] != len(t):
-        raise OutputError(f"{path}: not an ejnea result file (quantities of different sizes)")
-    N = next(iter(shapes))[1]
-    _check_finite(path, t, series, needed)
-    meta = dict(meta)
+    t, series = env.result()
     meta["kind"] = kind
     if not meta.get("robot") and not meta.get("trajectory"):
         r, sep, tr = path.stem.partition("__")
@@ -476,22 +492,21 @@ def load(path, robot=None):
         meta.update({k: v for k, v in meta_for(robot).items()
                      if k in ("joint_names", "joint_types", "limits")})
     meta["file"] = str(path)
-    return t, {q: np.asarray(series[q], float) for q in needed}, meta
+    return t, series, meta
 
 
-def _check_finite(path, t, series, needed):
-    """Every time finite and increasing, every value finite (ejnea writes no others): a
-    figure of nan, or with an infinite axis, is no answer."""
-    where = (lambda k: f"line {k + 2}") if path.suffix.lower() == ".csv" else (
-        lambda k: f"sample {k + 1}")
+def _check_finite(path, t, series, needed, before=-np.inf, where=None):
+    """Every time finite and increasing (after `before`, the previous chunk's last), every
+    value finite (ejnea writes no others): a figure of nan, or with an infinite axis, is no
+    answer.  where(k): the sample k of this chunk as the error names it."""
     bad = np.flatnonzero(~np.isfinite(t))
     if bad.size:
         raise OutputError(f"{path}: not an ejnea result file (t is {t[bad[0]]} at "
                           f"{where(bad[0])})")
-    back = np.flatnonzero(np.diff(t) <= 0)
+    back = np.flatnonzero(np.diff(np.r_[before, t]) <= 0)
     if back.size:
         raise OutputError(f"{path}: not an ejnea result file (t does not increase at "
-                          f"{where(back[0] + 1)})")
+                          f"{where(back[0])})")
     for q in needed:
         bad = np.argwhere(~np.isfinite(np.asarray(series[q], float)))
         if bad.size:

@@ -24,7 +24,6 @@ from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
-import yaml
 
 from ..core.cores import cores, on_all_cores
 from ..core.errors import OutputError
@@ -562,123 +561,7 @@ def write_mcap_ros2(f, chunks, robot, traj, attachments=()) -> BagInfo:
 
 def read_result(path):
     """(t, {quantity: (T, N)}, metadata) from an ejnea CSV or MCAP file (either profile)
-    or a rosbag2 bag directory written by ejnea."""
-    path = Path(path)
-    bag = path.is_dir()
-    fmt = "mcap" if bag else output_format(path)
-    if not bag and not path.is_file():
-        exists = path.exists()
-        raise OutputError(f"{path}: {'not a regular file' if exists else 'no such file'}")
-    try:
-        if bag:
-            return _read_bag(path)
-        return _read_csv(path) if fmt == "csv" else _read_mcap(path)
-    except OutputError:
-        raise
-    except Exception as e:  # a damaged or foreign file: say so in one line
-        raise OutputError(f"{path}: not an ejnea result file ({type(e).__name__}: {e})") from None
-
-
-def _read_bag(path):
-    """The result in a bag directory: its metadata.yaml names one MCAP file."""
-    if not (path / "metadata.yaml").is_file():
-        raise OutputError(f"{path}: a directory without metadata.yaml (not a rosbag2 bag)")
-    info = yaml.safe_load((path / "metadata.yaml").read_text(encoding="utf-8"))
-    files = info["rosbag2_bagfile_information"]["relative_file_paths"]
-    if len(files) != 1 or Path(files[0]).suffix != ".mcap":
-        raise OutputError(f"{path}: not an ejnea bag (one MCAP file expected, it lists "
-                          f"{len(files)} files)")
-    t, series, meta = _read_mcap(path / Path(files[0]).name)
-    meta["file"] = str(path)
-    return t, series, meta
-
-
-def _read_csv(path):
-    with open(path, encoding="utf-8") as f:
-        header = f.readline().strip().split(",")
-    if not header or header[0] != "t" or len(header) < 2:
-        raise OutputError(f"{path}: not an ejnea result file (the header must start with 't')")
-    try:
-        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-    except ValueError as e:
-        at = re.search(r"could not convert string (.*) to float64 at row (\d+), column (\d+)",
-                       str(e))
-        if at is None:
-            raise
-        column = int(at.group(3))
-        name = header[column - 1] if 0 < column <= len(header) else f"column {column}"
-        raise OutputError(f"{path}: not an ejnea result file (line {int(at.group(2)) + 2}, "
-                          f"{name}: not a number: {at.group(1)[:40]})") from None
-    groups = {}
-    for i, name in enumerate(header[1:], start=1):
-        q, _, j = name.rpartition("_")
-        if not q or not j.isdigit():
-            raise OutputError(f"{path}: not an ejnea result file (column '{name}')")
-        groups.setdefault(q, []).append(i)
-    series = {q: data[:, idx] for q, idx in groups.items()}
-    kind = kind_of(None, series).name
-    return data[:, 0], series, {"kind": kind, "robot": "", "trajectory": "", "file": str(path)}
-
-
-def _read_mcap(path):
-    from mcap.reader import make_reader    # for MCAP files only, as in write_mcap
-
-    with open(path, "rb") as f:
-        reader = make_reader(f)
-        meta = {}
-        for m in reader.iter_metadata():
-            if m.name == "ejnea":
-                meta = dict(m.metadata)
-        if reader.get_header().profile == "ros2":
-            return _read_ros2(reader, path, meta)
-        topics = [FEEDFORWARD.topic, TRACK.topic]
-        rows = [json.loads(msg.data) for _, _, msg in reader.iter_messages(topics=topics)]
-    if not rows:
-        raise OutputError(f"{path}: not an ejnea result file (no messages on {' or '.join(topics)})")
-    t = np.array([r["t"] for r in rows], float)
-    series = {k: np.array([r[k] for r in rows], float) for k in rows[0] if k != "t"}
-    for k in ("joint_names", "joint_types", "units"):
-        if k in meta:
-            meta[k] = json.loads(meta[k])
-    meta["file"] = str(path)
-    return t, series, meta
-
-
-def _read_ros2(reader, path, meta):
-    """A feedforward result in the `ros2` profile: each topic's messages stacked into a
-    (T, size) array (they have one layout), the values taken from the template's places,
-    and the messages checked to be exactly the template filled with them."""
-    if "joint_names" not in meta:
-        raise OutputError(f"{path}: not an ejnea result file (no 'ejnea' metadata)")
-    names = json.loads(meta["joint_names"])
-    topics, fields = ros2_topics(names)
-    data = {topic: [] for topic, _, _ in topics}
-    times = {topic: [] for topic, _, _ in topics}
-    for _, channel, msg in reader.iter_messages(topics=list(data)):
-        data[channel.topic].append(msg.data)
-        times[channel.topic].append(msg.log_time)
-    ns = np.array(times[topics[0][0]], np.int64)
-    if len(ns) == 0:
-        raise OutputError(f"{path}: not an ejnea result file (no messages on {topics[0][0]})")
-    series, values = {}, iter(fields)
-    for topic, _, template in topics:
-        size = len(template.data)
-        if len(data[topic]) != len(ns) or any(len(d) != size for d in data[topic]) \
-                or times[topic] != times[topics[0][0]]:
-            raise OutputError(f"{path}: not an ejnea result file ({topic} does not have one "
-                              f"message of {size} bytes per sample)")
-        msgs = np.frombuffer(b"".join(data[topic]), np.uint8).reshape(len(ns), size)
-        got = []
-        for offset in template.arrays:
-            x = np.ascontiguousarray(msgs[:, offset:offset + 8 * len(names)]).view("<f8")
-            got.append(x.astype(np.float64))
-            series[next(values)] = got[-1]
-        if not np.array_equal(Frame([template]).fill(ns, got), msgs):
-            raise OutputError(f"{path}: not an ejnea result file ({topic} holds other "
-                              "messages than ejnea writes)")
-    series = {q: series[q] for q in FEEDFORWARD.names}
-    for k in ("joint_names", "joint_types", "units"):
-        if k in meta:
-            meta[k] = json.loads(meta[k])
-    meta["file"] = str(path)
-    return ns / 1e9, series, meta
+    or a rosbag2 bag directory written by ejnea: `reading.read_result`, whose Result
+    unpacks so."""
+    from .reading import read_result as read
+    return read(path)

@@ -1,0 +1,132 @@
+"""Long series decimated for drawing, while they stream past, without losing a peak.
+
+    env = Envelope(("q", "tau"), max_points=20_000, span=(t0, t1))
+    for t, values in chunks:            # t (n,) increasing, values {name: (n, N)}
+        env.add(t, values)
+    t, series = env.result()            # at most max_points rows
+
+Up to `max_points` samples are kept as they are.  Beyond that the time span [t0, t1] is
+cut into B = max_points // 4 equal buckets (5000 for the default 20,000: several per
+pixel column of a figure), and each bucket keeps four rows per joint: its first sample,
+its smallest and its largest value in the order they occurred, and its last sample.  The
+four rows are drawn at evenly spaced times across the bucket (its first sample's time to
+its last's), so every value a bucket held lies between the lines drawn in it, the peaks
+included, and consecutive buckets join at their real first and last samples.  The memory
+is that of the B buckets, whatever the length of the series.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+ROWS_PER_BUCKET = 4      # first, the earlier extreme, the later extreme, last
+
+
+class Envelope:
+    """Min/max envelope per bucket of time of several (T, N) series (see the module)."""
+
+    def __init__(self, names, max_points: int, span=None):
+        """`span`: (t0, t1), or a function giving it, asked only when the samples
+        outgrow max_points (0: never decimate)."""
+        self.names = tuple(names)
+        self.max_points = int(max_points)
+        self.buckets = max(2, self.max_points // ROWS_PER_BUCKET)
+        self._span = span
+        self._raw_t, self._raw = [], {q: [] for q in self.names}
+        self._kept = 0
+        self.state = None                  # the buckets, once decimating
+
+    @property
+    def decimating(self) -> bool:
+        return self.state is not None
+
+    def add(self, t, values):
+        t = np.asarray(t, float)
+        if self.state is None:
+            self._raw_t.append(t)
+            for q in self.names:
+                self._raw[q].append(np.asarray(values[q], float))
+            self._kept += len(t)
+            if self.max_points > 0 and self._kept > self.max_points:
+                self._start_buckets()
+            return
+        self._fold(t, {q: np.asarray(values[q], float) for q in self.names})
+
+    def _start_buckets(self):
+        span = self._span() if callable(self._span) else self._span
+        t0, t1 = (float(x) for x in span)
+        raw_t = np.concatenate(self._raw_t)
+        raw = {q: np.concatenate(v) for q, v in self._raw.items()}
+        self._raw_t, self._raw = [], {}
+        B = self.buckets
+        self.t0, self.scale = t0, (B / (t1 - t0) if t1 > t0 else 0.0)
+        n = {q: raw[q].shape[1] for q in self.names}
+        self.state = {
+            "count": np.zeros(B, np.int64),
+            "t_first": np.zeros(B), "t_last": np.zeros(B),
+            "first": {q: np.zeros((B, n[q])) for q in self.names},
+            "last": {q: np.zeros((B, n[q])) for q in self.names},
+            "lo": {q: np.full((B, n[q]), np.inf) for q in self.names},
+            "hi": {q: np.full((B, n[q]), -np.inf) for q in self.names},
+            "lo_at": {q: np.zeros((B, n[q]), np.int64) for q in self.names},
+            "hi_at": {q: np.zeros((B, n[q]), np.int64) for q in self.names},
+        }
+        self._seen = 0
+        self._fold(raw_t, raw)
+
+    def bucket_of(self, t):
+        """The bucket of each time (the last bucket takes t1 and anything after it)."""
+        b = np.floor((np.asarray(t, float) - self.t0) * self.scale)
+        return np.clip(b, 0, self.buckets - 1).astype(np.int64)
+
+    def _fold(self, t, values):
+        n = len(t)
+        if n == 0:
+            return
+        s = self.state
+        b = self.bucket_of(t)
+        starts = np.flatnonzero(np.r_[True, b[1:] != b[:-1]])
+        ends = np.r_[starts[1:], n] - 1
+        ub = b[starts]
+        fresh = s["count"][ub] == 0
+        s["t_first"][ub] = np.where(fresh, t[starts], s["t_first"][ub])
+        s["t_last"][ub] = t[ends]
+        s["count"][ub] += ends - starts + 1
+        index = self._seen + np.arange(n)
+        for q in self.names:
+            v = values[q]
+            s["first"][q][ub] = np.where(fresh[:, None], v[starts], s["first"][q][ub])
+            s["last"][q][ub] = v[ends]
+            for key, at, reduce, better in (("lo", "lo_at", np.minimum, np.less),
+                                            ("hi", "hi_at", np.maximum, np.greater)):
+                ext = reduce.reduceat(v, starts, axis=0)
+                # the first sample of each run that holds its extreme
+                hit = np.where(v == np.repeat(ext, ends - starts + 1, axis=0),
+                               index[:, None], np.iinfo(np.int64).max)
+                where = np.minimum.reduceat(hit, starts, axis=0)
+                old = s[key][q][ub]
+                take = better(ext, old)              # ties keep the earlier sample
+                s[key][q][ub] = np.where(take, ext, old)
+                s[at][q][ub] = np.where(take, where, s[at][q][ub])
+        self._seen += n
+
+    def result(self):
+        """(t, {name: (T', N)}): every sample as it came when there were at most
+        max_points, else four rows per bucket that received samples (see the module)."""
+        if self.state is None:
+            if not self._raw_t:
+                return np.zeros(0), {q: np.zeros((0, 0)) for q in self.names}
+            return (np.concatenate(self._raw_t),
+                    {q: np.concatenate(v) for q, v in self._raw.items()})
+        s = self.state
+        used = np.flatnonzero(s["count"] > 0)
+        t0, t1 = s["t_first"][used], s["t_last"][used]
+        k = ROWS_PER_BUCKET
+        t = (t0[:, None] + (t1 - t0)[:, None] * (np.arange(k) / (k - 1))).reshape(-1)
+        series = {}
+        for q in self.names:
+            lo, hi = s["lo"][q][used], s["hi"][q][used]
+            lo_first = s["lo_at"][q][used] <= s["hi_at"][q][used]
+            rows = np.stack([s["first"][q][used], np.where(lo_first, lo, hi),
+                             np.where(lo_first, hi, lo), s["last"][q][used]], axis=1)
+            series[q] = rows.reshape(len(used) * k, -1)
+        return t, series
