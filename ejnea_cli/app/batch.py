@@ -17,6 +17,7 @@ from __future__ import annotations
 import csv
 import glob
 import io
+import json
 import multiprocessing
 import os
 import signal
@@ -26,19 +27,26 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
+from types import SimpleNamespace
 
 from ..core.cores import CORES, set_cores
 from ..core.errors import OutputError, SpecError, echo
 from ..core.registry import CONNECT_TIMEOUT, PROFILES, RESULT_FORMATS
+from ..io.reading import open_result
 from ..io.results import atomic_file, remove_stale
 from ..io.specs import Node, load_robot, load_trajectory, read_yaml
 from . import stops
-from .pipeline import Stopped, feedforward_to_file
+from .pipeline import Stopped, Summary, feedforward_to_file
 
 MANIFEST_FIELDS = ("output_dir", "format", "profile", "jobs")
 JOB_FIELDS = ("robot", "trajectory")
+# max_phi_deg and peak_tau (N m) are the revolute joints', max_phi_mm and peak_force_n (N)
+# the prismatic joints' (empty when the robot has none)
 SUMMARY_COLUMNS = ("job", "robot", "trajectory", "status", "error", "samples",
-                   "max_phi_deg", "peak_tau", "max_diff_pct", "output", "limits", "worst_limit")
+                   "max_phi_deg", "peak_tau", "max_diff_pct", "output", "limits", "worst_limit",
+                   "max_phi_mm", "peak_force_n")
+STATISTICS = ("samples", "max_phi_deg", "peak_tau", "max_diff_pct", "limits", "worst_limit",
+              "max_phi_mm", "peak_force_n")     # of a job's result (kept for a skipped job)
 
 
 @dataclass(frozen=True)
@@ -68,6 +76,8 @@ class JobResult:
     output: str = ""                # the file written (empty when the job failed)
     limits: str = ""                # ok | exceeded | none (the robot defines no limit)
     worst_limit: str = ""           # the most used limit, e.g. 'j2 tau 103.2 %'
+    max_phi_mm: float | str = ""    # prismatic joints (empty when there are none)
+    peak_force_n: float | str = ""
 
 
 @dataclass
@@ -248,16 +258,103 @@ def _run_job(job: Job) -> JobResult:
     except Exception as e:  # a bug must not take the batch down; report it in the row
         res.error = f"internal error: {type(e).__name__}: {e}"
     else:
-        res.status, res.samples, res.output = "ok", s.samples, job.output
-        res.max_phi_deg = _sig(s.max_phi_deg)
-        res.peak_tau = _sig(float(s.peak_tau.max()))
-        res.max_diff_pct = _sig(s.diff_percent)
-        res.limits = s.limits.status
-        res.worst_limit = s.limits.peaks()[0].use_text() if res.limits != "none" else ""
+        res.status, res.output = "ok", job.output
+        stats = statistics(s)
+        for k, v in stats.items():
+            setattr(res, k, v)
+        try:
+            _write_cache(job.output, stats)
+        except (OSError, OutputError):      # only a cache: the next skip reads the file
+            pass
         return res
     if job.entry:
         res.error = f"{job.entry}: {res.error}"
     return res
+
+
+def statistics(s) -> dict:
+    """The figures of a job's result (a pipeline.Summary) that summary.csv reports."""
+    def opt(x):
+        return "" if x is None else _sig(x)
+    status = s.limits.status
+    return {"samples": s.samples, "max_phi_deg": _sig(s.max_phi_deg) if (~s.robot.prismatic).any()
+            else "", "peak_tau": opt(s.peak_torque), "max_diff_pct": _sig(s.diff_percent),
+            "limits": status,
+            "worst_limit": s.limits.peaks()[0].use_text() if status != "none" else "",
+            "max_phi_mm": opt(s.max_phi_mm), "peak_force_n": opt(s.peak_force)}
+
+
+# ---- the statistics of a finished job, kept beside its output ---------------------------
+#
+# `--skip-existing` reports a skipped job with the statistics of the result it keeps: a
+# job that finished writes them to `.<output name>.summary.json` beside its output, with
+# the output's size and modification time; a skipped job takes them from there when the
+# output is still that file, and otherwise reads the result back and computes them again.
+
+CACHE_VERSION = 1
+
+
+def cache_path(output) -> Path:
+    p = Path(output)
+    return p.with_name(f".{p.name}.summary.json")
+
+
+def _stamp_of(path) -> list:
+    st = os.stat(path)
+    return [st.st_size, st.st_mtime_ns]
+
+
+def _write_cache(output, stats):
+    data = {"version": CACHE_VERSION, "output": Path(output).name, "stamp": _stamp_of(output),
+            "statistics": stats}
+    with atomic_file(cache_path(output)) as f:
+        f.write(json.dumps(data).encode())
+
+
+def _cached_statistics(output):
+    """The statistics kept beside `output` if they are still those of that file."""
+    try:
+        data = json.loads(cache_path(output).read_text(encoding="utf-8"))
+        if data.get("version") == CACHE_VERSION and data.get("stamp") == _stamp_of(output) \
+                and set(data["statistics"]) == set(STATISTICS):
+            return data["statistics"]
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        pass
+    return None
+
+
+def skipped_result(job: Job) -> JobResult:
+    """The row of a job skipped because its output exists: the statistics of that
+    output, from the cache beside it or read back from the file (then cached)."""
+    res = JobResult(job.name, job.robot, job.trajectory, "skipped", output=job.output)
+    stats = _cached_statistics(job.output)
+    if stats is None:
+        try:
+            stats = _read_back(job)
+        except (SpecError, OutputError, OSError, ValueError) as e:
+            res.error = f"{job.entry + ': ' if job.entry else ''}statistics not read back: {e}"
+            return res
+        try:
+            _write_cache(job.output, stats)
+        except (OSError, OutputError):
+            pass
+    for k, v in stats.items():
+        setattr(res, k, v)
+    return res
+
+
+def _read_back(job: Job) -> dict:
+    """The statistics of a job's existing output, computed from the file as the run that
+    wrote it computed them (the robot's spec gives the joint types and limits)."""
+    robot = load_robot(job.robot)
+    f = open_result(job.output)
+    if f.N != robot.N:
+        raise OutputError(f"{job.output}: has {f.N} joints but robot '{robot.name}' has {robot.N}")
+    summary = Summary(robot)
+    parts = (SimpleNamespace(t=t, **values) for t, values in f.chunks())
+    for _ in summary.watch(parts):
+        pass
+    return statistics(summary)
 
 
 @contextmanager
@@ -388,8 +485,7 @@ def run_batch(batch: Batch, workers=None, scheduler=None, skip_existing=False, p
         if skip_existing and is_done(job):
             for f in _files(job):           # what a killed earlier run left beside them
                 remove_stale(f)
-            results[job.name] = JobResult(job.name, job.robot, job.trajectory, "skipped",
-                                          output=job.output)
+            results[job.name] = skipped_result(job)
         else:
             todo.append(job)
     total, done = len(batch.jobs), 0
@@ -526,16 +622,24 @@ def write_summary(path, results):
 
 
 def summary_table(results) -> str:
-    """A plain-text table of the results, for the terminal."""
+    """A plain-text table of the results, for the terminal: every number with its unit
+    in the header (the prismatic joints' columns only when a robot has some), and the
+    reason of each failure."""
     def num(x, spec):
         return format(x, spec) if isinstance(x, (int, float)) else str(x)
 
-    rows = [("job", "status", "samples", "max|phi| deg", "peak|tau|", "max diff %", "limits",
-             "worst limit")]
+    prismatic = any(r.peak_force_n != "" for r in results)
+    head = ["job", "status", "samples", "max|phi| deg", "peak|tau| N m"]
+    if prismatic:
+        head += ["max|phi| mm", "peak|tau| N"]
+    head += ["max diff %", "limits", "worst limit", "error"]
+    rows = [tuple(head)]
     for r in results:
-        rows.append((r.job, r.status, str(r.samples), num(r.max_phi_deg, ".3f"),
-                     num(r.peak_tau, ".4g"), num(r.max_diff_pct, ".3f"), r.limits,
-                     r.worst_limit))
+        row = [r.job, r.status, str(r.samples), num(r.max_phi_deg, ".3f"), num(r.peak_tau, ".4g")]
+        if prismatic:
+            row += [num(r.max_phi_mm, ".3f"), num(r.peak_force_n, ".4g")]
+        row += [num(r.max_diff_pct, ".3f"), r.limits, r.worst_limit, r.error]
+        rows.append(tuple(row))
     widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
     lines = ["  ".join(c.ljust(w) for c, w in zip(row, widths)).rstrip() for row in rows]
     return "\n".join(lines)

@@ -275,17 +275,44 @@ class Summary:
         return float(np.degrees(self.max_phi[rev]).max()) if rev.any() else 0.0
 
     @property
+    def max_phi_mm(self) -> float | None:
+        """Largest deflection of the prismatic joints, mm (None if none)."""
+        pr = self.robot.prismatic
+        return float(1e3 * self.max_phi[pr].max()) if pr.any() else None
+
+    @property
+    def peak_torque(self) -> float | None:
+        """Peak |tau| of the revolute joints, N m (None if none)."""
+        rev = ~self.robot.prismatic
+        return float(self.peak_tau[rev].max()) if rev.any() else None
+
+    @property
+    def peak_force(self) -> float | None:
+        """Peak |tau| of the prismatic joints, N (None if none)."""
+        pr = self.robot.prismatic
+        return float(self.peak_tau[pr].max()) if pr.any() else None
+
+    @property
     def diff_percent(self) -> float:
-        """Largest |tau - tau_rigid| as a percentage of the peak |tau| (over all joints)."""
-        peak = self.peak_tau.max()
-        return float(100.0 * self.max_diff.max() / peak) if peak > 0 else 0.0
+        """Largest |tau - tau_rigid| as a percentage of the peak |tau|, each kind of joint
+        against its own peak (N m with N m, N with N), the larger of the two."""
+        worst = 0.0
+        for sel in (~self.robot.prismatic, self.robot.prismatic):
+            peak = self.peak_tau[sel].max() if sel.any() else 0.0
+            if peak > 0:
+                worst = max(worst, float(100.0 * self.max_diff[sel].max() / peak))
+        return worst
 
     def line(self) -> str:
+        """The summary line, every number with its unit: revolute joints in deg and N m,
+        prismatic ones in mm and N, marked '(prismatic)'."""
         pr = self.robot.prismatic
         phi = f"{self.max_phi_deg:.3g} deg" if (~pr).any() else ""
+        tau = f"{self.peak_torque:.4g} N m" if (~pr).any() else ""
         if pr.any():
-            phi += (", " if phi else "") + f"{1e3 * self.max_phi[pr].max():.3g} mm (prismatic)"
+            phi += (", " if phi else "") + f"{self.max_phi_mm:.3g} mm (prismatic)"
+            tau += (", " if tau else "") + f"{self.peak_force:.4g} N (prismatic)"
         return (f"{self.samples} samples, {self.robot.N} joints; largest |phi| {phi}, "
-                f"peak |tau| {self.peak_tau.max():.4g}, "
+                f"peak |tau| {tau}, "
                 f"largest |tau - tau_rigid| {self.diff_percent:.3g} % of peak |tau|; "
                 f"{self.limits.text()}")
