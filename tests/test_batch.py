@@ -76,11 +76,11 @@ def loaded():
 def expected_figures(robot, traj):
     res = ejnea_cli.feedforward(robot, traj)
     rev = ~robot.prismatic
-    peak = np.abs(res.tau).max()
+    peak = np.abs(res.tau[:, rev]).max()
     return {"samples": len(res.t),
             "max_phi_deg": np.degrees(np.abs(res.phi[:, rev])).max() if rev.any() else 0.0,
             "peak_tau": peak,
-            "max_diff_pct": 100 * np.abs(res.tau_diff).max() / peak}
+            "max_diff_pct": 100 * np.abs(res.tau_diff[:, rev]).max() / peak}
 
 
 GLOB_MANIFEST = """\
@@ -142,8 +142,10 @@ def test_manifest_globs_expand_to_all_pairs_and_the_summary_matches_feedforward(
     assert "planar_2r__planar_2r_waypoints" in r.stdout
     n_ok = sum(ok)
     assert f"{n_ok} of {len(pairs)} jobs succeeded" in r.stdout
+    # nothing else, but the statistics of each job kept beside its output
     assert sorted(p.name for p in out.iterdir()) == sorted(
-        [f"{n}.csv" for n, g in zip(names, ok) if g] + ["summary.csv"])    # nothing else
+        [f"{n}.csv" for n, g in zip(names, ok) if g] + ["summary.csv"]
+        + [f".{n}.csv.summary.json" for n, g in zip(names, ok) if g])
 
 
 @pytest.mark.parametrize("fmt", ["csv", "mcap"])
@@ -223,6 +225,107 @@ def test_skip_existing_resumes(specs):
     skipped = next(row for row in rows if row["status"] == "skipped")
     assert skipped["output"] and skipped["error"] == ""
     assert removed.is_file()
+
+
+STATISTICS_COLUMNS = ("samples", "max_phi_deg", "peak_tau", "max_diff_pct", "limits",
+                      "worst_limit", "max_phi_mm", "peak_force_n")
+
+
+def test_skip_existing_keeps_the_statistics_of_skipped_jobs(specs, loaded):
+    """A skipped job's row has the statistics of the run that wrote its output: from the
+    cache beside it, and read back from the file when the cache is gone or no longer
+    describes the file (then they are the file's, checked against the API)."""
+    for fmt in ("csv", "mcap"):
+        manifest = write(specs / "batch.yaml", GLOB_MANIFEST.format(fmt=fmt))
+        assert run("batch", manifest).exit_code == 1
+        out = specs / "results"
+        _, first = read_summary(out / "summary.csv")
+        done = [row for row in first if row["status"] == "ok"]
+        assert len(done) >= 3 and all(row["peak_tau"] and row["limits"] for row in done)
+
+        def rerun():
+            r = run("batch", manifest, "--skip-existing")
+            assert r.exit_code == 1, r.output
+            rows = read_summary(out / "summary.csv")[1]
+            assert [row["status"] for row in rows if row["job"] in {d["job"] for d in done}] \
+                == ["skipped"] * len(done)
+            return {row["job"]: row for row in rows}
+
+        again = rerun()                                   # from the caches
+        for row in done:
+            assert {k: again[row["job"]][k] for k in STATISTICS_COLUMNS} == \
+                {k: row[k] for k in STATISTICS_COLUMNS}, row["job"]
+            assert again[row["job"]]["error"] == ""
+        for cache in out.glob(".*.summary.json"):         # read back from the files
+            cache.unlink()
+        again = rerun()
+        for row in done:
+            assert {k: again[row["job"]][k] for k in STATISTICS_COLUMNS} == \
+                {k: row[k] for k in STATISTICS_COLUMNS}, row["job"]
+        assert len(list(out.glob(".*.summary.json"))) == len(done)     # cached again
+        # an output replaced by another run's: its own statistics, not the cache's
+        job = next(row for row in done if row["job"] == "kuka_lwr__lwr_rest_to_rest")
+        other = specs / "trajectories" / "lwr_slower.yaml"
+        other.write_text((specs / "trajectories/lwr_rest_to_rest.yaml").read_text()
+                         .replace("duration: 4.0", "duration: 6.0"))
+        assert run("feedforward", job["robot"], other, "-o", job["output"]).exit_code == 0
+        row = rerun()[job["job"]]
+        want = expected_figures(loaded(job["robot"]), ejnea_cli.load_trajectory(other))
+        assert int(row["samples"]) == want["samples"] == 601
+        for k in ("max_phi_deg", "peak_tau", "max_diff_pct"):
+            assert float(row[k]) == pytest.approx(want[k], rel=1e-6), k
+        assert float(row["peak_tau"]) != float(job["peak_tau"])
+        other.unlink()
+        shutil.rmtree(out)
+
+
+def test_table_shows_units_and_each_failures_reason(specs):
+    manifest = write(specs / "batch.yaml", GLOB_MANIFEST.format(fmt="csv"))
+    r = run("batch", manifest)
+    assert r.exit_code == 1
+    header, *lines = r.stdout.splitlines()
+    for column in ("max|phi| deg", "peak|tau| N m", "max diff %", "error"):
+        assert column in header
+    assert "peak|tau| N " not in header.replace("peak|tau| N m", "")   # no prismatic joint
+    _, rows = read_summary(specs / "results" / "summary.csv")
+    for row in rows:
+        (line,) = [ln for ln in lines if ln.startswith(row["job"] + " ")]
+        if row["status"] == "failed":
+            assert line.rstrip().endswith(row["error"]) and "joint values" in row["error"]
+        else:
+            assert line.split()[1] == "ok"
+
+
+def test_prismatic_joints_get_their_own_columns_in_newtons(specs):
+    import yaml
+    spec = yaml.safe_load((specs / "robots/planar_2r.yaml").read_text())
+    shoulder, elbow = spec["joints"]
+    slider = {"name": "slider", "type": "prismatic",
+              "dh": {"alpha": 0, "a": 0.0, "d": 0.0, "theta": 0.0},
+              "link": {"mass": 0.8, "com": [0.0, 0.0, -0.05],
+                       "inertia": [0.001, 0, 0, 0.001, 0, 0.0005]},
+              "drive": {"inertia": 2.0, "stiffness": 5000}}
+    spec.update(name="planar-rpr", joints=[shoulder, slider, elbow])
+    robot = write(specs / "robots" / "rpr.yaml", yaml.safe_dump(spec))
+    traj = write(specs / "rpr_motion.yaml", "unit: deg\nduration: 1.0\nsample_time: 0.01\n"
+                 "start: [-30, 0.1, 0]\ngoal: [60, 0.3, 45]\n")
+    rob, tr = ejnea_cli.load_robot(robot), ejnea_cli.load_trajectory(traj)
+    res = ejnea_cli.feedforward(rob, tr)
+    pr = rob.prismatic
+    torque, force = np.abs(res.tau[:, ~pr]).max(), np.abs(res.tau[:, pr]).max()
+    phi_mm = 1e3 * np.abs(res.phi[:, pr]).max()
+    r = run("feedforward", robot, traj, "-o", specs / "rpr.csv")
+    assert r.exit_code == 0, r.output
+    assert f"mm (prismatic), peak |tau| {torque:.4g} N m, {force:.4g} N (prismatic), " in r.stdout
+    ratio = max(np.abs(res.tau_diff[:, ~pr]).max() / torque, np.abs(res.tau_diff[:, pr]).max() / force)
+    assert f"largest |tau - tau_rigid| {100 * ratio:.3g} % of peak |tau|" in r.stdout
+    b = run("batch", "--robot", robot, traj, "-o", specs / "out")
+    assert b.exit_code == 0, b.output
+    assert "max|phi| mm" in b.stdout and "peak|tau| N " in b.stdout
+    (row,) = read_summary(specs / "out" / "summary.csv")[1]
+    assert float(row["peak_tau"]) == pytest.approx(torque, rel=1e-6)
+    assert float(row["peak_force_n"]) == pytest.approx(force, rel=1e-6)
+    assert float(row["max_phi_mm"]) == pytest.approx(phi_mm, rel=1e-6)
 
 
 def test_plot_draws_each_jobs_figures_like_feedforward(specs):

@@ -375,7 +375,8 @@ def test_readme_fit_example_runs_as_written(tmp_path, monkeypatch):
             assert Path(words[1]).read_bytes() == Path(words[2]).read_bytes(), line
     stdout = "".join(out)
     assert "wrote fitted.yaml: 401 knots (interpolated, boundary rest)" in stdout
-    quoted = "largest |phi| 2.61 deg, peak |tau| 49.87, largest |tau - tau_rigid| 1.41 % of peak"
+    quoted = ("largest |phi| 2.61 deg, peak |tau| 49.87 N m, largest |tau - tau_rigid| 1.41 % "
+              "of peak")
     assert stdout.count(quoted) == 3, stdout
     a, b = read_table(tmp_path / "sampled.csv"), read_table(tmp_path / "analytic.csv")
     tau = slice(1 + 5 * 7, 1 + 6 * 7)
