@@ -70,7 +70,7 @@ def plot(result, output, fmt, which, robot):
 
     plotting.target(output, fmt, len(set(which)) or len(plotting.ALL))   # check before reading
     rob = load_robot(robot) if robot else None
-    t, series, meta = plotting.load(result, rob)
+    t, series, meta = plotting.load(result, rob, processes=True)
     which = plotting.select(meta["kind"], which, result)   # K in range for the file's kind
     plotting.target(output, fmt, len(which))
     written = plotting.save(plotting.figures(t, series, meta, which), output, fmt)

@@ -58,7 +58,7 @@ from matplotlib.figure import Figure
 from ..core.errors import OutputError
 from ..core.limits import BOUNDS, bands
 from ..core.registry import FIGURE_FORMATS, kind_of
-from .decimate import Envelope
+from .decimate import ABS, Envelope, parallel
 from .reading import open_result
 from .results import atomic_file
 
@@ -136,7 +136,7 @@ KINDS = {"feedforward": FIGURES, "track": TRACK_FIGURES}
 KIND_NAMES = {"feedforward": "a feedforward result", "track": "a tracking result"}
 
 MAX_POINTS = 20_000      # per line by default; longer results are decimated (decimate.Envelope)
-ABS = "|{}|"             # the series of |x| (drawn on a log axis), decimated on its own
+PARALLEL_SAMPLES = 200_000   # an MCAP result longer than this is read on every core
 FIGSIZE = (8.0, 4.5)     # inches
 PNG_DPI = 150            # 1200 x 675 pixels
 LOG_FLOOR = 1e-16        # fig2_tracking_error_log: the floor's relative size and fallback
@@ -422,7 +422,7 @@ def plot_result(result, robot, traj=None, out="plots", fmt=None, which=None,
 
 # ---- reading a result file -----------------------------------------------------------
 
-def load(path, robot=None, max_points=None):
+def load(path, robot=None, max_points=None, processes=False):
     """(t, series, meta) of an ejnea result file (CSV or MCAP) for `figures`, checked to
     hold every plotted quantity of its kind; raises OutputError (one line naming the file)
     otherwise.  The file is read in chunks and decimated while it is read (`decimated`:
@@ -436,7 +436,9 @@ def load(path, robot=None, max_points=None):
     result when it has q_d columns, its stem names it, and a stem `<robot>__<trajectory>`
     (the batch naming) gives both names; joints are 'joint i', revolute.  A `robot` (a
     Robot, e.g. from load_robot) supplies joint names and types (and the robot name if the
-    file has none); its joint count must match."""
+    file has none); its joint count must match.  `processes`: read an MCAP result of more
+    than PARALLEL_SAMPLES samples on every core, in spawned processes (a script doing so
+    needs the `if __name__ == "__main__":` guard); the figures are the same."""
     path = Path(path)
     if path.suffix.lower() not in (".csv", ".mcap") and not path.is_dir():
         raise OutputError(f"{path}: not an ejnea result file (expected a .csv or .mcap "
@@ -455,24 +457,9 @@ def load(path, robot=None, max_points=None):
     if missing:
         raise OutputError(f"{path}: not an ejnea result file (no {', '.join(missing)})")
     extra = (ABS.format("e"),) if kind == "track" else ()
-    env = Envelope(needed + extra, _max_points(max_points), f.span)
-    where = (lambda k: f"line {k + 2}") if path.suffix.lower() == ".csv" else (
-        lambda k: f"sample {k + 1}")
-    seen, last, N = 0, -np.inf, None
-    for t, values in f.chunks(needed):
-        shapes = {values[q].shape for q in needed}
-        if len(shapes) != 1 or (N is not None and next(iter(shapes))[1] != N):
-            raise OutputError(f"{path}: not an ejnea result file (quantities of different sizes)")
-        N = next(iter(shapes))[1]
-        _check_finite(path, t, values, needed, last, lambda k: where(seen + k))
-        if extra:
-            values = dict(values)
-            values[extra[0]] = np.abs(values["e"])
-        env.add(t, values)
-        seen, last = seen + len(t), t[-1]
-    if not seen:
-        raise OutputError(f"{path}: not an ejnea result file (no samples)")
-    t, series = env.result()
+    t, series, N = _parallel(f, needed + extra, max_points) if processes else (None,) * 3
+    if t is None:
+        t, series, N = _serial(f, path, needed, extra, max_points)
     meta["kind"] = kind
     if not meta.get("robot") and not meta.get("trajectory"):
         r, sep, tr = path.stem.partition("__")
@@ -493,6 +480,52 @@ def load(path, robot=None, max_points=None):
                      if k in ("joint_names", "joint_types", "limits")})
     meta["file"] = str(path)
     return t, series, meta
+
+
+def _parallel(f, names, max_points):
+    """(t, series, N) of a long MCAP result read on every core (`decimate.parallel`), or
+    (None, None, None) when the file is not such a file or is short."""
+    from ..core.cores import cores
+    from .reading import JsonResult
+    limit = _max_points(max_points)
+    if not isinstance(f, JsonResult) or cores() < 2 or limit <= 0:
+        return None, None, None
+    try:
+        count = f.samples()
+        plain = [q for q in names if q in f.names]
+        if count is None or count <= max(PARALLEL_SAMPLES, limit) or \
+                any(len(f._columns[q]) != f.N for q in plain):
+            return None, None, None
+        env = parallel(f.path, names, limit, f.span(), f.N, cores())
+    except Exception:        # a process that could not start or died: read in one piece
+        return None, None, None
+    if env is None:
+        return None, None, None
+    t, series = env.result()
+    return t, series, f.N
+
+
+def _serial(f, path, needed, extra, max_points):
+    """(t, series, N) of a result read in one piece, every chunk checked as it passes."""
+    env = Envelope(needed + extra, _max_points(max_points), f.span)
+    where = (lambda k: f"line {k + 2}") if path.suffix.lower() == ".csv" else (
+        lambda k: f"sample {k + 1}")
+    seen, last, N = 0, -np.inf, None
+    for t, values in f.chunks(needed):
+        shapes = {values[q].shape for q in needed}
+        if len(shapes) != 1 or (N is not None and next(iter(shapes))[1] != N):
+            raise OutputError(f"{path}: not an ejnea result file (quantities of different sizes)")
+        N = next(iter(shapes))[1]
+        _check_finite(path, t, values, needed, last, lambda k: where(seen + k))
+        if extra:
+            values = dict(values)
+            values[extra[0]] = np.abs(values["e"])
+        env.add(t, values)
+        seen, last = seen + len(t), t[-1]
+    if not seen:
+        raise OutputError(f"{path}: not an ejnea result file (no samples)")
+    t, series = env.result()
+    return t, series, N
 
 
 def _check_finite(path, t, series, needed, before=-np.inf, where=None):

@@ -38,6 +38,7 @@ ROWS = 20_000          # samples per chunk
 _CSV_BLOCK = 1 << 24   # bytes of CSV text read at a time
 _NUMBER_CHARS = b"0123456789+-.eE"
 _TOPICS = (FEEDFORWARD.topic, TRACK.topic)
+_AS_CSV = bytes.maketrans(b":", b",")     # with {}[]" deleted: a JSON message as CSV
 
 
 class Result(NamedTuple):
@@ -110,9 +111,10 @@ class ResultFile:
     N: int
     meta: dict
 
-    def chunks(self, quantities=None, rows=ROWS):
-        """(t (n,), {quantity: (n, N)}) of consecutive samples, n <= rows, for the
-        `quantities` asked for (default all)."""
+    def chunks(self, quantities=None, rows=None):
+        """(t (n,), {quantity: (n, N)}) of consecutive samples, n <= rows (default ROWS),
+        for the `quantities` asked for (default all)."""
+        rows = ROWS if rows is None else int(rows)
         wanted = tuple(self.names if quantities is None else quantities)
         missing = [q for q in wanted if q not in self.names]
         if missing:
@@ -234,11 +236,9 @@ def _parse_csv(path, block: bytes, cols, width, line, header):
             rows = re.search(r"at row (\d+)", str(e))
             where = f"line {line + int(rows.group(1))}: " if rows else ""
             raise OutputError(f"{path}: not an ejnea result file ({where}{str(e)[:120]})") from None
-        column = int(at.group(3))
-        if len(cols) != width:
-            column = cols[column - 1] + 1
+        column = int(at.group(3))           # of the file's columns, from 1
         name = header[column - 1] if 0 < column <= len(header) else f"column {column}"
-        raise OutputError(f"{path}: not an ejnea result file (line {int(at.group(2)) + line - 1}, "
+        raise OutputError(f"{path}: not an ejnea result file (line {int(at.group(2)) + line}, "
                           f"{name}: not a number: {at.group(1)[:40]})") from None
     if len(cols) != width:        # the columns left out were not parsed: count them
         lines = [ln for ln in block.split(b"\n") if ln.strip()] if \
@@ -303,14 +303,100 @@ def _channel_span(summary, topics):
             max(c.message_end_time for c in summary.chunk_indexes) / 1e9)
 
 
+class _Message(NamedTuple):
+    log_time: int
+    data: bytes
+
+
+_MESSAGE = 0x05          # MCAP opcodes
+_CHUNK = 0x06
+
+
+def _chunk_messages(path, chunk_indexes, topics):
+    """(topic, _Message) of every message on a channel of `topics` ({id: topic}), chunk
+    by chunk in file order: each chunk read, decompressed and its records walked here,
+    which costs a fraction of what mcap's reader spends on a message (a record object
+    for every message of every channel, and a heap to merge the chunks by time)."""
+    import struct
+    import lz4.frame
+    import zstandard
+    zstd = zstandard.ZstdDecompressor()
+    unpack_head = struct.Struct("<BQ").unpack_from           # opcode, length
+    unpack_msg = struct.Struct("<HIQQ").unpack_from          # channel, sequence, log, publish
+    with open(path, "rb") as f:
+        for index in chunk_indexes:
+            f.seek(index.chunk_start_offset)
+            raw = f.read(index.chunk_length)
+            op, _ = unpack_head(raw, 0)
+            if op != _CHUNK:
+                raise OutputError(f"{path}: not an ejnea result file (a chunk index points "
+                                  "at no chunk)")
+            pos = 9 + 8 + 8
+            size, = struct.unpack_from("<Q", raw, pos)
+            pos += 8 + 4
+            n, = struct.unpack_from("<I", raw, pos)
+            compression = raw[pos + 4:pos + 4 + n].decode()
+            pos += 4 + n
+            length, = struct.unpack_from("<Q", raw, pos)
+            data = raw[pos + 8:pos + 8 + length]
+            if compression == "zstd":
+                data = zstd.decompress(data, max_output_size=size)
+            elif compression == "lz4":
+                data = lz4.frame.decompress(data)
+            elif compression:
+                raise OutputError(f"{path}: not an ejnea result file (compression "
+                                  f"{compression!r})")
+            pos, end = 0, len(data)
+            while pos < end:
+                op, length = unpack_head(data, pos)
+                if op == _MESSAGE:
+                    channel, _, log_time, _ = unpack_msg(data, pos + 9)
+                    topic = topics.get(channel)
+                    if topic is not None:
+                        yield topic, _Message(log_time, data[pos + 31:pos + 9 + length])
+                pos += 9 + length
+
+
 class _McapResult(ResultFile):
     def __init__(self, path, meta, summary):
         self.path, self.meta, self._summary = Path(path), meta, summary
 
+    _part = (0, 1)            # of the chunks: (k, K), the k-th of K parts (`part`)
+
+    def _chunk_indexes(self):
+        chunks = sorted(self._summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
+        k, K = self._part
+        return chunks[len(chunks) * k // K:len(chunks) * (k + 1) // K]
+
+    def samples(self) -> int | None:
+        """The messages on the result's topic, from the summary (None without one)."""
+        stats = self._summary.statistics if self._summary is not None else None
+        if stats is None:
+            return None
+        ids = [c.id for c in self._summary.channels.values() if c.topic == self._topics[0]]
+        return sum(stats.channel_message_counts.get(i, 0) for i in ids)
+
+    def part(self, k: int, K: int):
+        """The same file, reading only the k-th of K consecutive runs of its chunks (each
+        chunk holds whole messages; a part holds a run of whole samples)."""
+        import copy
+        if self._summary is None or not self._summary.chunk_indexes:
+            raise ValueError("a file without chunk indexes cannot be read in parts")
+        other = copy.copy(self)
+        other._part = (k, K)
+        return other
+
     def _messages(self, topics):
+        """(topic, message) of the messages on `topics`, in file order (ejnea writes them
+        in time order); from the chunks directly when the summary indexes them."""
+        if self._summary is not None and self._summary.chunk_indexes:
+            ids = {c.id: c.topic for c in self._summary.channels.values() if c.topic in topics}
+            yield from _chunk_messages(self.path, self._chunk_indexes(), ids)
+            return
         from mcap.reader import make_reader
         with open(self.path, "rb") as f:
-            for _, channel, msg in make_reader(f).iter_messages(topics=list(topics)):
+            for _, channel, msg in make_reader(f).iter_messages(topics=list(topics),
+                                                                log_time_order=False):
                 yield channel.topic, msg
 
     def span(self):
@@ -345,18 +431,17 @@ class JsonResult(_McapResult):
         self.names = tuple(k for k in row if k != "t")
         sizes = [len(row[k]) if isinstance(row[k], list) else 0 for k in self.names]
         self.N = max(sizes, default=0)
-        self._columns, c = {}, 1
+        # a message as CSV text (`_AS_CSV`): t,<t>,q,<q_1>,...,<q_N>,dq,...: every key is
+        # a column of its own, which is never parsed
+        self._columns, c = {}, 3
         for k, n in zip(self.names, sizes):
             self._columns[k] = list(range(c, c + n))
-            c += n
-        self._width = c
+            c += n + 1
         self._skeleton = first[1].data.translate(None, _NUMBER_CHARS)
-        # the literal text around the numbers, longest keys first ("dtau_e" before "tau_e")
-        self._keys = sorted((f'"{k}":'.encode() for k in row), key=len, reverse=True)
         self.meta.setdefault("kind", kind_of(None, self.names).name)
 
     def _chunks(self, wanted, rows):
-        cols = [0] + [c for q in wanted for c in self._columns[q]]
+        cols = [1] + [c for q in wanted for c in self._columns[q]]
         batch, seen = [], 0
         for _, msg in self._messages(self._topics):
             batch.append(msg.data)
@@ -370,9 +455,7 @@ class JsonResult(_McapResult):
     def _parse(self, batch, wanted, cols, seen):
         text = b"\n".join(batch)
         if text.translate(None, _NUMBER_CHARS) == b"\n".join([self._skeleton] * len(batch)):
-            for k in self._keys:
-                text = text.replace(k, b"")
-            text = text.translate(None, b'{}[]')
+            text = text.translate(_AS_CSV, b'{}[]"')
             table = np.loadtxt(io.BytesIO(text), delimiter=",", ndmin=2, dtype=np.float64,
                                usecols=cols)
         else:                        # another layout somewhere: message by message
