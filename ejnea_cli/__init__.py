@@ -6,6 +6,7 @@ Python API (the same names as the command line):
     traj = load_trajectory("trajectories/lwr_rest_to_rest.yaml")
     result = feedforward(robot, traj)          # result.t, result.tau, result.phi, ... (T, N)
     tau_d = ejnea(robot, q, dq, ddq, d3q, d4q)  # (N,) or (T, N)
+    back = read_result("lwr.mcap")             # a result file: back.t, back.tau, back.meta
 
 The package is three layers, each importing only from those before it: `core` (model,
 trajectories, the compiled kernels and their array API), `io` (specs in, results and

@@ -159,7 +159,7 @@ def test_track_and_simulate_commands_write_their_columns(tmp_path):
     r = cli("simulate", PLANAR, PLANAR_TRAJ, "-o", out2)
     assert r.exit_code == 0, r.output
     assert "drift" in r.stdout
-    from ejnea_cli.io.results import read_result
+    from ejnea_cli.io.reading import read_result
     t, series, meta = read_result(out2)
     assert meta["kind"] == "track" and meta["mode"] == "open loop"
     assert np.abs(series["e"]).max() < 1e-8

@@ -322,7 +322,7 @@ def test_an_empty_directory_becomes_the_bag_and_reruns_give_the_same_bytes(tmp_p
 def test_read_result_and_plot_take_both_forms(written, tmp_path):
     """`read_result` (and so `ejnea plot`) reads the ros2 file and the bag directory: the
     values of the CSV bit for bit, t from the ns log times."""
-    from ejnea_cli.io.results import read_result
+    from ejnea_cli.io.reading import read_result
 
     for path in (written["file"], written["bag"]):
         t, series, meta = read_result(path)

@@ -416,7 +416,7 @@ def test_mcap_metadata_and_plot_legends_use_urdf_joint_names(tmp_path):
     result = CliRunner().invoke(main, ["feedforward", str(PANDA_SPEC), str(_panda_traj(tmp_path)),
                                        "-o", str(out)])
     assert result.exit_code == 0, result.output
-    from ejnea_cli.io.results import read_result
+    from ejnea_cli.io.reading import read_result
     t, series, meta = read_result(out)
     assert tuple(meta["joint_names"]) == PANDA_JOINTS
     assert meta["robot"] == "panda-elastic" and series["tau"].shape == (len(t), 7)

@@ -1,5 +1,5 @@
 """Result files: CSV and MCAP (in the default or the `ros2` profile), written in chunks
-and atomically, and read back.
+and atomically (`reading` reads them back).
 
 A file is written under a temporary name beside its destination and renamed
 into place only when complete, so a failed or killed run never leaves a
@@ -555,13 +555,3 @@ def write_mcap_ros2(f, chunks, robot, traj, attachments=()) -> BagInfo:
     w.finish()
     return BagInfo(tuple((topic, msgtype) for topic, msgtype, _ in topics), seq,
                    start or 0, end)
-
-
-# ---- reading back ----------------------------------------------------------------------
-
-def read_result(path):
-    """(t, {quantity: (T, N)}, metadata) from an ejnea CSV or MCAP file (either profile)
-    or a rosbag2 bag directory written by ejnea: `reading.read_result`, whose Result
-    unpacks so."""
-    from .reading import read_result as read
-    return read(path)
