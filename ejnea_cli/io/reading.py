@@ -461,15 +461,29 @@ class JsonResult(_McapResult):
         else:                        # another layout somewhere: message by message
             table = np.empty((len(batch), len(cols)))
             for i, data in enumerate(batch):
-                row = json.loads(data)
-                try:
-                    flat = [row["t"]] + [x for q in wanted for x in row[q]]
-                    table[i] = np.array(flat, dtype=float)
-                except (KeyError, TypeError, ValueError):
-                    raise OutputError(f"{self.path}: not an ejnea result file (message "
-                                      f"{seen + i + 1} has another layout than the first)") from None
+                table[i] = self._row(json.loads(data), wanted, seen + i + 1)
         groups = {q: self._columns[q] for q in wanted}
         return table[:, 0].copy(), _split(table, wanted, groups)
+
+
+    def _row(self, row, wanted, k):
+        """t and the `wanted` quantities of message k (from 1) as one row of numbers."""
+        if not isinstance(row, dict):
+            raise OutputError(f"{self.path}: not an ejnea result file (message {k} is not "
+                              "a JSON object)")
+        flat = []
+        for q in ("t",) + tuple(wanted):
+            x = row.get(q)
+            values = [x] if q == "t" else x
+            if not isinstance(values, list) or (q != "t" and len(values) != len(self._columns[q])):
+                raise OutputError(f"{self.path}: not an ejnea result file (message {k} has "
+                                  f"another layout than the first: {q})")
+            for v in values:
+                if isinstance(v, bool) or not isinstance(v, (int, float)):
+                    raise OutputError(f"{self.path}: not an ejnea result file (sample {k}, "
+                                      f"{q}: could not convert to a number: {str(v)[:40]!r})")
+            flat += values
+        return np.array(flat, dtype=float)
 
 
 class Ros2Result(_McapResult):
