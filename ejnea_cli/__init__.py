@@ -6,6 +6,7 @@ Python API (the same names as the command line):
     traj = load_trajectory("trajectories/lwr_rest_to_rest.yaml")
     result = feedforward(robot, traj)          # result.t, result.tau, result.phi, ... (T, N)
     tau_d = ejnea(robot, q, dq, ddq, d3q, d4q)  # (N,) or (T, N)
+    back = read_result("lwr.mcap")             # a result file: back.t, back.tau, back.meta
 
 The package is three layers, each importing only from those before it: `core` (model,
 trajectories, the compiled kernels and their array API), `io` (specs in, results and
@@ -15,7 +16,7 @@ from .core.registry import VERSION as __version__
 
 _LAZY = {
     "load_robot": "io.specs", "load_trajectory": "io.specs", "SpecError": "core.errors",
-    "OutputError": "core.errors", "read_result": "io.results",
+    "OutputError": "core.errors", "read_result": "io.reading", "Result": "io.reading",
     "Robot": "core.model", "Model": "core.model", "from_dh": "core.model",
     "Trajectory": "core.trajectory",
     "ejnea": "core.engine", "ejnea2": "core.engine", "ejnea3": "core.engine",
