@@ -18,7 +18,7 @@ from ejnea_cli.control import (PD, Diverged, Gains, elastic_modes, initial_state
                                plant_derivative, run)
 from ejnea_cli.core.engine import rigid_torque
 from ejnea_cli.core.nominal import feedforward
-from ejnea_cli.io.results import read_result
+from ejnea_cli.io.reading import read_result
 
 from conftest import LWR, LWR_TRAJ, PLANAR, PLANAR_TRAJ, random_robot
 

@@ -28,8 +28,8 @@ import numpy as np
 from ..core.cores import cores, on_all_cores
 from ..core.errors import OutputError
 from ..core.registry import (FEEDFORWARD, JOINT_STATES, PROFILES, RESULT_FORMATS, ROS2_ARRAY_LABEL,
-                             ROS2_ARRAYS, ROS2_JOINT_STATES, TRACK, VERSION, column_names,
-                             kind_of, ros2_array_topic)
+                             ROS2_ARRAYS, ROS2_JOINT_STATES, VERSION, column_names,
+                             ros2_array_topic)
 from .compiled import format_kernel
 from .samples import MEDIA_TYPES, samples_format
 from .ros2 import (CHANNEL_METADATA, FLOAT64_MULTI_ARRAY, JOINT_STATE, JOINT_STATE_MSGDEF, MSGDEFS,
