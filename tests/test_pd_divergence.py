@@ -317,3 +317,27 @@ def test_readme_control_section_runs_as_written(tmp_path):
         printed = (r.stdout + r.stderr).splitlines()
         for line in quoted:
             assert line in printed, (line, printed)
+
+
+def test_a_long_feedforward_shows_its_progress_on_a_terminal_only(tmp_path):
+    """More than ten chunks of samples: a bar on a terminal's stderr, nothing in a pipe."""
+    (tmp_path / "long.yaml").write_text("name: long\nunit: rad\nsample_time: 0.0005\n"
+                                        "duration: 60\nstart: [0, 0]\ngoal: [1, 1]\n")
+    args = ["feedforward", str(PLANAR), str(tmp_path / "long.yaml"), "-o", str(tmp_path / "f.csv")]
+    master, slave = pty.openpty()
+    p = subprocess.run([sys.executable, "-m", "ejnea_cli"] + args, stderr=slave,
+                       stdout=subprocess.PIPE, timeout=300)
+    os.close(slave)
+    seen = b""
+    while True:
+        try:
+            chunk = os.read(master, 65536)
+        except OSError:
+            break
+        if not chunk:
+            break
+        seen += chunk
+    os.close(master)
+    assert p.returncode == 0 and b"feedforward" in seen and b"100%" in seen
+    r = subprocess.run([sys.executable, "-m", "ejnea_cli"] + args, capture_output=True)
+    assert r.returncode == 0 and r.stderr == b""

@@ -18,7 +18,7 @@ from ..core import limits as limits_mod
 from ..core.errors import OutputError, SpecError
 from ..core.model import Robot
 from ..core.nominal import check_at_rest, check_pair, feedforward_chunks
-from ..core.registry import (MODE_HOLD_LIMIT, MODE_STEP_LIMIT, PD_FEEDFORWARDS, POLES,
+from ..core.registry import (CHUNK, MODE_HOLD_LIMIT, MODE_STEP_LIMIT, PD_FEEDFORWARDS, POLES,
                              POLES_RANGE, TRACK, VERSION)
 from ..io.inputs import MAX_INPUT_BYTES
 from ..io.results import atomic_file, output_format, output_target, refuse_inputs
@@ -40,9 +40,10 @@ def feedforward(robot, trajectory, output, fmt, profile, plot_to, check_limits=F
     target = output_target(output, fmt, profile)
     rob = load_robot(robot)
     traj = load_trajectory(trajectory, rob.joint_names)
-    summary = feedforward_to_file(rob, traj, output, target.fmt, (robot, trajectory), plot_to,
-                                  profile=target.profile)
-    click.echo(f"wrote {output}: {summary.line()}")
+    with _progress("feedforward", traj.num_samples, 10 * CHUNK) as progress:
+        summary = feedforward_to_file(rob, traj, output, target.fmt, (robot, trajectory),
+                                      plot_to, profile=target.profile, progress=progress)
+    said(output, f"wrote {output}: {summary.line()}")
     if plot_to:
         click.echo(_wrote_figures(summary.figures, plot_to))
     if check_limits and summary.limits.status == "exceeded":
@@ -400,10 +401,10 @@ def _cold(kernel) -> bool:
 
 
 @contextmanager
-def _progress(label, total):
-    """A `progress(done, total)` for `run` that draws a bar on stderr, or None: on a
-    terminal only, and only for a run of more than one compiled call."""
-    if total <= STEPS_PER_CALL or not sys.stderr.isatty():
+def _progress(label, total, more_than=STEPS_PER_CALL):
+    """A `progress(done, total)` that draws a bar on stderr, or None: on a terminal only,
+    and only for more than `more_than` (steps of `run`: one compiled call's)."""
+    if total <= more_than or not sys.stderr.isatty():
         yield None
         return
     with click.progressbar(length=total, label=label, file=sys.stderr) as bar:

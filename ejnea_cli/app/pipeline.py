@@ -28,7 +28,7 @@ class Stopped(Exception):
 
 
 def feedforward_to_file(robot, traj, output, fmt, attachments=(), plot_dir=None, stop=None,
-                        profile="default"):
+                        profile="default", progress=None):
     """What `ejnea feedforward ROBOT TRAJ -o OUTPUT [--profile PROFILE] [--plot PLOT_DIR]`
     does: compute the feedforward of `robot` along `traj`, write it atomically to `output`
     (the same bytes; see `write_result` for the profile and bag directories) and, if
@@ -36,7 +36,7 @@ def feedforward_to_file(robot, traj, output, fmt, attachments=(), plot_dir=None,
     its figures succeed or fail together: the figures are drawn and written before the
     result is renamed into place, so a failure or Ctrl-C while drawing leaves neither.
     `stop`: a function asked between chunks, True ends the run (Stopped, nothing
-    written)."""
+    written).  `progress(samples done, samples)`: called as each chunk is written."""
     check_pair(robot, traj)
     if plot_dir is not None:        # (write_result refuses an output that is an input)
         refuse_inputs(output, (), [plot_dir])
@@ -54,6 +54,8 @@ def feedforward_to_file(robot, traj, output, fmt, attachments=(), plot_dir=None,
             watched = collected.watch(watched)
         if stop is not None:
             watched = _stoppable(watched, stop)
+        if progress is not None:
+            watched = _reported(watched, progress, traj.num_samples)
 
         def draw():
             t, series = collected.result()
@@ -62,6 +64,14 @@ def feedforward_to_file(robot, traj, output, fmt, attachments=(), plot_dir=None,
         write_result(output, fmt, watched, robot, traj, attachments, profile=profile,
                      before_commit=draw if plot_dir is not None else None)
     return summary
+
+
+def _reported(chunks, progress, total):
+    done = 0
+    for part in chunks:
+        yield part
+        done += len(part.t)
+        progress(done, total)
 
 
 def _stoppable(chunks, stop):
