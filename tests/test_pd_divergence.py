@@ -341,3 +341,39 @@ def test_a_long_feedforward_shows_its_progress_on_a_terminal_only(tmp_path):
     assert p.returncode == 0 and b"feedforward" in seen and b"100%" in seen
     r = subprocess.run([sys.executable, "-m", "ejnea_cli"] + args, capture_output=True)
     assert r.returncode == 0 and r.stderr == b""
+
+
+def test_plot_of_a_large_result_shows_its_reading_on_a_terminal(tmp_path, monkeypatch):
+    """A result above the size from which `plot` shows progress (made small here): a bar
+    while it is read, on a terminal only."""
+    from ejnea_cli.app import commands
+    r = subprocess.run([sys.executable, "-m", "ejnea_cli", "feedforward", str(PLANAR),
+                        str(PLANAR_TRAJ), "-o", str(tmp_path / "f.csv")], capture_output=True)
+    assert r.returncode == 0
+    seen = []
+    monkeypatch.setattr(commands, "PLOT_BAR_BYTES", 1000)
+    monkeypatch.setattr(commands.sys.stderr, "isatty", lambda: True, raising=False)
+    monkeypatch.setattr(commands.click, "progressbar", _RecordingBar.make(seen))
+    commands.plot(str(tmp_path / "f.csv"), str(tmp_path / "figs"), None, (), None)
+    assert seen and seen[-1] == 1000 and (tmp_path / "figs").is_dir()
+
+
+class _RecordingBar:
+    """click.progressbar's stand-in: records the position after each update."""
+
+    @staticmethod
+    def make(seen):
+        class Bar:
+            def __init__(self, length, label, file):
+                self.pos = 0
+
+            def __enter__(self):
+                return self
+
+            def __exit__(self, *exc):
+                return False
+
+            def update(self, n):
+                self.pos += n
+                seen.append(self.pos)
+        return Bar

@@ -83,11 +83,25 @@ def plot(result, output, fmt, which, robot):
 
     plotting.target(output, fmt, len(set(which)) or len(plotting.ALL))   # check before reading
     rob = load_robot(robot) if robot else None
-    t, series, meta = plotting.load(result, rob, processes=True)
+    big = _size(result) > PLOT_BAR_BYTES
+    with _progress(f"reading {os.path.basename(result)}", 1000 if big else 0, 0) as bar:
+        shown = None if bar is None else (lambda fraction: bar(int(fraction * 1000), 1000))
+        t, series, meta = plotting.load(result, rob, processes=True, progress=shown)
     which = plotting.select(meta["kind"], which, result)   # K in range for the file's kind
     plotting.target(output, fmt, len(which))
     written = plotting.save(plotting.figures(t, series, meta, which), output, fmt)
     click.echo(_wrote_figures(written, output))
+
+
+PLOT_BAR_BYTES = 50 * 2**20     # results from which `plot` shows its reading's progress
+
+
+def _size(path) -> int:
+    try:
+        return os.stat(path).st_size if os.path.isfile(path) else sum(
+            e.stat().st_size for e in os.scandir(path) if e.is_file())
+    except OSError:
+        return 0
 
 
 def _wrote_figures(paths, output) -> str:
@@ -411,8 +425,9 @@ def _progress(label, total, more_than=STEPS_PER_CALL):
         done = [0]
 
         def update(n, _total):
-            bar.update(n - done[0])
-            done[0] = n
+            if n > done[0]:
+                bar.update(n - done[0])
+                done[0] = n
         yield update
 
 

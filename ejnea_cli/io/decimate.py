@@ -163,7 +163,7 @@ class Envelope:
 
 # ---- a long file's envelope on several cores ---------------------------------------------
 
-def parallel(path, names, max_points, span, columns, parts):
+def parallel(path, names, max_points, span, columns, parts, progress=None):
     """The Envelope (decimating) of the result file at `path` (see `reading`), its chunks
     cut into `parts` consecutive runs, each read by a process of its own (this one takes
     the first), the buckets merged in order; the series named ABS.format(x) are |x|.
@@ -178,7 +178,7 @@ def parallel(path, names, max_points, span, columns, parts):
                                initargs=(os.getpid(),))
     try:
         futures = [pool.submit(envelope_of_part, *args, k) for k in range(1, parts)]
-        results = [envelope_of_part(*args, 0)] + [f.result() for f in futures]
+        results = [envelope_of_part(*args, 0, progress)] + [f.result() for f in futures]
     finally:
         for proc in list((getattr(pool, "_processes", None) or {}).values()):
             proc.kill()                        # nothing of value is left in them
@@ -196,8 +196,10 @@ def parallel(path, names, max_points, span, columns, parts):
     return env
 
 
-def envelope_of_part(path, names, max_points, span, columns, parts, k):
-    """(the buckets, samples, first t, last t) of part k of `parallel`, or None."""
+def envelope_of_part(path, names, max_points, span, columns, parts, k, progress=None):
+    """(the buckets, samples, first t, last t) of part k of `parallel`, or None.
+    `progress(fraction)`: as the chunks pass (part 0 stands for all: the parts are read
+    alike, at once)."""
     from ..core.errors import OutputError
     from .reading import open_result
     env = Envelope(names, max_points, span, columns)
@@ -217,6 +219,8 @@ def envelope_of_part(path, names, max_points, span, columns, parts, k):
             env.add(t, values)
             first = t[0] if first is None else first
             last, seen = t[-1], seen + len(t)
+            if progress is not None:
+                progress(min(1.0, (last - span[0]) * parts / (span[1] - span[0])))
     except OutputError:
         return None
     return env.state, seen, first, last

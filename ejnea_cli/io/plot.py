@@ -422,7 +422,7 @@ def plot_result(result, robot, traj=None, out="plots", fmt=None, which=None,
 
 # ---- reading a result file -----------------------------------------------------------
 
-def load(path, robot=None, max_points=None, processes=False):
+def load(path, robot=None, max_points=None, processes=False, progress=None):
     """(t, series, meta) of an ejnea result file (CSV or MCAP) for `figures`, checked to
     hold every plotted quantity of its kind; raises OutputError (one line naming the file)
     otherwise.  The file is read in chunks and decimated while it is read (`decimated`:
@@ -438,7 +438,8 @@ def load(path, robot=None, max_points=None, processes=False):
     Robot, e.g. from load_robot) supplies joint names and types (and the robot name if the
     file has none); its joint count must match.  `processes`: read an MCAP result of more
     than PARALLEL_SAMPLES samples on every core, in spawned processes (a script doing so
-    needs the `if __name__ == "__main__":` guard); the figures are the same."""
+    needs the `if __name__ == "__main__":` guard); the figures are the same.
+    `progress(fraction)`: called as the file is read (the fraction of its time span)."""
     path = Path(path)
     if path.suffix.lower() not in (".csv", ".mcap") and not path.is_dir():
         raise OutputError(f"{path}: not an ejnea result file (expected a .csv or .mcap "
@@ -457,9 +458,10 @@ def load(path, robot=None, max_points=None, processes=False):
     if missing:
         raise OutputError(f"{path}: not an ejnea result file (no {', '.join(missing)})")
     extra = (ABS.format("e"),) if kind == "track" else ()
-    t, series, N = _parallel(f, needed + extra, max_points) if processes else (None,) * 3
+    t, series, N = (_parallel(f, needed + extra, max_points, progress) if processes
+                    else (None,) * 3)
     if t is None:
-        t, series, N = _serial(f, path, needed, extra, max_points)
+        t, series, N = _serial(f, path, needed, extra, max_points, progress)
     meta["kind"] = kind
     if not meta.get("robot") and not meta.get("trajectory"):
         r, sep, tr = path.stem.partition("__")
@@ -482,7 +484,7 @@ def load(path, robot=None, max_points=None, processes=False):
     return t, series, meta
 
 
-def _parallel(f, names, max_points):
+def _parallel(f, names, max_points, progress=None):
     """(t, series, N) of a long MCAP result read on every core (`decimate.parallel`), or
     (None, None, None) when the file is not such a file or is short."""
     from ..core.cores import cores
@@ -496,7 +498,7 @@ def _parallel(f, names, max_points):
         if count is None or count <= max(PARALLEL_SAMPLES, limit) or \
                 any(len(f._columns[q]) != f.N for q in plain):
             return None, None, None
-        env = parallel(f.path, names, limit, f.span(), f.N, cores())
+        env = parallel(f.path, names, limit, f.span(), f.N, cores(), progress)
     except Exception:        # a process that could not start or died: read in one piece
         return None, None, None
     if env is None:
@@ -505,8 +507,9 @@ def _parallel(f, names, max_points):
     return t, series, f.N
 
 
-def _serial(f, path, needed, extra, max_points):
+def _serial(f, path, needed, extra, max_points, progress=None):
     """(t, series, N) of a result read in one piece, every chunk checked as it passes."""
+    span = f.span() if progress is not None else None
     env = Envelope(needed + extra, _max_points(max_points), f.span)
     where = (lambda k: f"line {k + 2}") if path.suffix.lower() == ".csv" else (
         lambda k: f"sample {k + 1}")
@@ -522,6 +525,8 @@ def _serial(f, path, needed, extra, max_points):
             values[extra[0]] = np.abs(values["e"])
         env.add(t, values)
         seen, last = seen + len(t), t[-1]
+        if progress is not None and span[1] > span[0]:
+            progress(min(1.0, (last - span[0]) / (span[1] - span[0])))
     if not seen:
         raise OutputError(f"{path}: not an ejnea result file (no samples)")
     t, series = env.result()
