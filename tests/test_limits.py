@@ -528,3 +528,9 @@ def test_retime_of_a_motion_out_of_range_is_refused_at_once(tmp_path, monkeypatc
                                         "goal: [10, 10, 10, 10, 10, 10, 10]\n")
     out, stdout = retimed(tmp_path, LWR, tmp_path / "slow.yaml")
     assert "s = 0.01 is the smallest scaling searched, so faster may still work" in stdout
+
+
+def test_validate_checks_the_pair_in_either_order():
+    r = run("validate", LWR_TRAJ, LWR)
+    assert r.exit_code == 0, r.output
+    assert r.stdout.splitlines()[-1] == f"{LWR_TRAJ} + {LWR}: ok: 7 joints each; limits ok"

@@ -111,8 +111,8 @@ def _wrote_figures(paths, output) -> str:
 
 
 def validate(files, check_limits=False):
-    """Each file's one-line summary; given ROBOT TRAJ, also the pair's (joint count, and
-    the limits along the motion when the robot defines any)."""
+    """Each file's one-line summary; given ROBOT TRAJ (in either order), also the pair's
+    (joint count, and the limits along the motion when the robot defines any)."""
     failed, loaded = 0, []
     for path in files:
         try:
@@ -128,10 +128,10 @@ def validate(files, check_limits=False):
             click.echo(f"error: {path}: internal error: {type(e).__name__}: {e}", err=True)
             failed += 1
     exceeded = False
-    if not failed and len(files) == 2 and isinstance(loaded[0], Robot) and \
-            not isinstance(loaded[1], Robot):
+    robots = [isinstance(spec, Robot) for spec in loaded]
+    if not failed and len(files) == 2 and sum(robots) == 1:       # ROBOT TRAJ, either order
         try:
-            line, exceeded = describe_pair(*loaded)
+            line, exceeded = describe_pair(*sorted(loaded, key=lambda x: not isinstance(x, Robot)))
             click.echo(f"{files[0]} + {files[1]}: ok: {line}")
         except SpecError as e:
             click.echo(f"error: {e}", err=True)
