@@ -158,3 +158,15 @@ def test_run_checks_its_arguments(lwr):
         args = {"robot": lwr, "traj": traj, **kwargs}
         with pytest.raises(ValueError, match=message):
             run(**args)
+
+
+def test_the_pipeline_functions_take_a_robot_and_a_trajectory(lwr):
+    traj = ej.load_trajectory(LWR.parent.parent / "trajectories" / "lwr_rest_to_rest.yaml")
+    with pytest.raises(ValueError, match=r"^trajectory: expected a Trajectory \(e.g. from "
+                                         r"load_trajectory\), got dict"):
+        ej.feedforward(lwr, {"duration": 1})
+    with pytest.raises(ValueError, match=r"^robot: expected a Robot"):
+        ej.feedforward(None, traj)
+    from ejnea_cli.core.limits import retime
+    with pytest.raises(ValueError, match=r"^margin: must be a number in \[0, 1\), got '0.1'"):
+        retime(lwr, traj, "0.1")

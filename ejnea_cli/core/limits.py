@@ -246,8 +246,8 @@ def retime(robot: Robot, traj: Trajectory, margin: float = 0.0) -> Retimed:
     if not robot.limits.defined:
         raise SpecError(robot.source.get("file", "<robot>"), None,
                         "defines no limits: nothing to retime against")
-    if not 0.0 <= margin < 1.0:
-        raise ValueError(f"margin: must be in [0, 1), got {margin:g}")
+    if not isinstance(margin, (int, float)) or not 0.0 <= margin < 1.0:
+        raise ValueError(f"margin: must be a number in [0, 1), got {margin!r}")
     phases, allowed = _Phases(robot, traj), 1.0 - margin
     _positions_hold(robot, traj, phases, margin)
 

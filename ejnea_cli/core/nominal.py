@@ -67,7 +67,11 @@ def feedforward_at(robot: Robot, t, qs, tip_wrench=None, threads=None) -> Feedfo
 
 
 def check_pair(robot: Robot, traj: Trajectory):
-    """The trajectory must have one value per robot joint."""
+    """A Robot and a Trajectory (load_robot, load_trajectory) with one value per joint."""
+    for name, x, kind in (("robot", robot, Robot), ("trajectory", traj, Trajectory)):
+        if not isinstance(x, kind):
+            raise ValueError(f"{name}: expected a {kind.__name__} (e.g. from load_{name}), "
+                             f"got {type(x).__name__}")
     if traj.N != robot.N:
         raise SpecError(traj.source.get("file", "<trajectory>"), traj.source.get("count_field"),
                         f"has {traj.N} joint values but robot '{robot.name}' has {robot.N} joints")
