@@ -1,12 +1,39 @@
 """Shared fixtures: the bundled specs and random robots for algorithm-vs-algorithm tests."""
+import importlib.machinery
+import os
+import sys
 from pathlib import Path
 
-import numpy as np
-import pytest
-
-from ejnea_cli.core.model import PRISMATIC, REVOLUTE, from_dh
-
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def _test_the_installed_build():
+    """CI installs the package, its kernels compiled ahead of time, then runs the suite
+    from the clone, whose kernels numba would compile just in time (minutes).  When the
+    installed package is this very source, file for file, the suite tests it instead;
+    otherwise (not installed, installed from other source, editable) the source tree."""
+    source = ROOT / "ejnea_cli"
+    others = [p for p in sys.path if Path(os.path.abspath(p or os.curdir)) != ROOT]
+    spec = importlib.machinery.PathFinder.find_spec("ejnea_cli", others)
+    if spec is None or not spec.submodule_search_locations:
+        return
+    installed = Path(list(spec.submodule_search_locations)[0])
+    if installed.resolve() == source.resolve() or not list(installed.glob("_aot*")):
+        return
+    for file in source.rglob("*.py"):
+        twin = installed / file.relative_to(source)
+        if not twin.is_file() or twin.read_bytes() != file.read_bytes():
+            return
+    sys.path[:] = others
+
+
+_test_the_installed_build()
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from ejnea_cli.core.model import PRISMATIC, REVOLUTE, from_dh  # noqa: E402
+
 LWR = ROOT / "robots" / "kuka_lwr.yaml"
 PLANAR = ROOT / "robots" / "planar_2r.yaml"
 LWR_TRAJ = ROOT / "trajectories" / "lwr_rest_to_rest.yaml"
