@@ -14,7 +14,7 @@ from click.testing import CliRunner
 import ejnea_cli
 from ejnea_cli.app import commands
 from ejnea_cli.app.cli import main
-from ejnea_cli.control import (PD, Diverged, Gains, elastic_modes, initial_state,
+from ejnea_cli.control import (PD, Diverged, elastic_modes, initial_state,
                                plant_derivative, run)
 from ejnea_cli.core.engine import rigid_torque
 from ejnea_cli.core.nominal import feedforward
@@ -262,10 +262,9 @@ def test_a_cold_kernel_is_announced(tmp_path, monkeypatch):
     assert r.stderr.startswith("compiling the control kernels, once (")
 
 
-def test_progress_bar_on_a_terminal_only(tmp_path):
-    """A run of more than one compiled call (here 35 000 RK4 steps) draws a bar on a
-    terminal's stderr, and nothing elsewhere."""
-    args = ["simulate", str(PLANAR), str(PLANAR_TRAJ), "-o", str(tmp_path / "s.csv")]
+def _on_a_terminal(args):
+    """(the finished process, what it wrote to stderr) of `ejnea ARGS` whose stderr is a
+    pseudo-terminal."""
     master, slave = pty.openpty()
     p = subprocess.run([sys.executable, "-m", "ejnea_cli"] + args, stderr=slave,
                        stdout=subprocess.PIPE, timeout=300)
@@ -274,12 +273,20 @@ def test_progress_bar_on_a_terminal_only(tmp_path):
     while True:
         try:
             chunk = os.read(master, 65536)
-        except OSError:
+        except OSError:              # the terminal's other side is closed: all read
             break
         if not chunk:
             break
         seen += chunk
     os.close(master)
+    return p, seen
+
+
+def test_progress_bar_on_a_terminal_only(tmp_path):
+    """A run of more than one compiled call (here 35 000 RK4 steps) draws a bar on a
+    terminal's stderr, and nothing elsewhere."""
+    args = ["simulate", str(PLANAR), str(PLANAR_TRAJ), "-o", str(tmp_path / "s.csv")]
+    p, seen = _on_a_terminal(args)
     assert p.returncode == 0
     assert b"simulate" in seen and b"100%" in seen
     r = cli(*args)
@@ -324,20 +331,7 @@ def test_a_long_feedforward_shows_its_progress_on_a_terminal_only(tmp_path):
     (tmp_path / "long.yaml").write_text("name: long\nunit: rad\nsample_time: 0.0005\n"
                                         "duration: 60\nstart: [0, 0]\ngoal: [1, 1]\n")
     args = ["feedforward", str(PLANAR), str(tmp_path / "long.yaml"), "-o", str(tmp_path / "f.csv")]
-    master, slave = pty.openpty()
-    p = subprocess.run([sys.executable, "-m", "ejnea_cli"] + args, stderr=slave,
-                       stdout=subprocess.PIPE, timeout=300)
-    os.close(slave)
-    seen = b""
-    while True:
-        try:
-            chunk = os.read(master, 65536)
-        except OSError:
-            break
-        if not chunk:
-            break
-        seen += chunk
-    os.close(master)
+    p, seen = _on_a_terminal(args)
     assert p.returncode == 0 and b"feedforward" in seen and b"100%" in seen
     r = subprocess.run([sys.executable, "-m", "ejnea_cli"] + args, capture_output=True)
     assert r.returncode == 0 and r.stderr == b""

@@ -10,6 +10,8 @@ import errno
 import os
 import stat
 
+from ..core.errors import echo
+
 MAX_INPUT_BYTES = 64 * 2**20     # a spec or URDF file (documented in the README)
 MAX_SAMPLES_BYTES = 256 * 2**20  # a samples file (CSV or MCAP): ~1.6 million 7-joint rows
 
@@ -44,3 +46,15 @@ def read_input(path, limit=MAX_INPUT_BYTES, what="a spec or URDF file") -> bytes
         raise NotARegularFile(errno.EFBIG, f"larger than {limit // 2**20} MB, the limit for "
                                            f"{what}", str(path))
     return data
+
+
+def unreadable(e: Exception, shown, what) -> str:
+    """What to say of a file named in a field (`shown`, `what` it should be, e.g. 'a URDF
+    file') that reading raised `e` for (an OSError, or a ValueError for a bad path)."""
+    if isinstance(e, IsADirectoryError):
+        return f"{shown} is a directory, not {what}"
+    if isinstance(e, FileNotFoundError):
+        return f"no such file: {shown}"
+    if isinstance(e, OSError):
+        return f"cannot read {shown}: {e.strerror or e}"
+    return f"cannot read {echo(str(shown))}: {e}"          # e.g. an embedded NUL

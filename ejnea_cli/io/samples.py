@@ -24,7 +24,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..core.errors import SpecError, echo
-from .inputs import MAX_SAMPLES_BYTES, read_input
+from .inputs import MAX_SAMPLES_BYTES, read_input, unreadable
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
 JOINT_TRAJECTORY = "trajectory_msgs/msg/JointTrajectory"
@@ -60,14 +60,8 @@ def read_samples(path, ref, joints=None, topic=None, robot_joints=None) -> Sampl
             raise ref.error(f"joints[{i}]", f"{echo(j)} is named twice")
     try:
         data = read_input(path, MAX_SAMPLES_BYTES, "a samples file")
-    except IsADirectoryError:
-        raise ref.error("samples", f"{shown} is a directory, not a samples file") from None
-    except FileNotFoundError:
-        raise ref.error("samples", f"no such file: {shown}") from None
-    except OSError as e:
-        raise ref.error("samples", f"cannot read {shown}: {e.strerror or e}") from None
-    except ValueError as e:  # e.g. an embedded NUL in the path
-        raise ref.error("samples", f"cannot read {echo(shown)}: {e}") from None
+    except (OSError, ValueError) as e:
+        raise ref.error("samples", unreadable(e, shown, "a samples file")) from None
     if fmt == "csv":
         return _read_csv(data, shown, ref, joints)
     return _read_mcap(data, shown, ref, joints, topic, robot_joints)

@@ -25,7 +25,7 @@ from ..core.model import (DEFAULT_GRAVITY, PRISMATIC, REVOLUTE, Limits, Robot, f
 from ..core.registry import BOUNDARIES, FIT_BOUNDARY, FIT_TOLERANCE, UNITS
 from ..core.trajectory import Trajectory
 from . import urdf as urdf_mod
-from .inputs import read_input
+from .inputs import read_input, unreadable
 from .samples import Samples, read_samples
 
 
@@ -530,16 +530,10 @@ def urdf_robot_from_mapping(data, source, base_dir=None) -> Robot:
     shown = str(path)
     try:
         model = urdf_mod.read_urdf(path, shown)
-    except IsADirectoryError:
-        raise top.error("urdf", f"{shown} is a directory, not a URDF file") from None
-    except FileNotFoundError:
-        raise top.error("urdf", f"no such file: {shown}") from None
-    except OSError as e:
-        raise top.error("urdf", f"cannot read {shown}: {e.strerror or e}") from None
-    except ValueError as e:  # e.g. an embedded NUL in the path
-        if isinstance(e, SpecError):
-            raise
-        raise top.error("urdf", f"cannot read {shown!r}: {e}") from None
+    except SpecError:
+        raise
+    except (OSError, ValueError) as e:
+        raise top.error("urdf", unreadable(e, shown, "a URDF file")) from None
     try:
         chain = model.chain(base_link, tip_link)
     except urdf_mod.ChainError as e:
