@@ -30,7 +30,8 @@ def _signatures():
         return types.Array(dtype, nd, layout)
 
     # the control kernels reshape their arguments: they take C-contiguous arrays (as the
-    # API passes them); the others any views
+    # API passes them); the others, and a single sample's measurements and motion, any
+    # views (so that the API need not check their strides)
     f1, f2, f3 = array(1), array(2), array(3)
     c1, c2, c3 = (array(n, layout="C") for n in (1, 2, 3))
     i64, f64, void = types.int64, types.float64, types.void
@@ -44,6 +45,7 @@ def _signatures():
         "build_version": (build_version, i64()),
         "tau_e_kernel": (k.tau_e_kernel, void(model, f1, f3, i64, f3)),
         "ejnea_kernel": (k.ejnea_kernel, i64(model, f1, f2, f2, f2, f2, f2, f2)),
+        "ejnea_sample_kernel": (k.ejnea_sample_kernel, i64(model, c1, f1, f1, f1, f1, f1, c1)),
         "motor_kernel": (k.motor_kernel, void(model, f2, f2, f2, f2, f2, f2, f3)),
         "spring_kernel": (k.spring_kernel, void(model, f2, f2)),
         "crba_kernel": (ck.crba_kernel, void(cmodel, c2, c3)),
@@ -51,7 +53,7 @@ def _signatures():
         "ldl_solve_kernel": (ck.ldl_solve_kernel, void(c3, c2, c2, c2)),
         "link_acc_jerk_kernel": (ck.link_acc_jerk_kernel, i64(cmodel, c1, c1, c1, c1, c1, c1,
                                                               c1)),
-        "fl_torque_kernel": (ck.fl_torque_kernel, i64(cmodel, c1, c2, c1, c1, c1, c1, c2, c1)),
+        "fl_torque_kernel": (ck.fl_torque_kernel, i64(cmodel, c1, c2, f1, f1, f1, f1, f2, c1)),
         "plant_kernel": (ck.plant_kernel, void(cmodel, c1, c1, c1, c1)),
         "rk4_kernel": (ck.rk4_kernel, i64(i64, cmodel, c1, cmodel, c1, c2, c1, c1, c3, c3, c2,
                                           c3, c3, c2, f64, i64, i64, i64, c2, c2)),

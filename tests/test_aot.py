@@ -75,6 +75,11 @@ def test_aot_kernels_equal_the_jit_kernels(tmp_path, rng):
         a, b = np.empty((T, N)), np.empty((T, N))               # tau_d (44) in one call
         assert aot.ejnea_kernel(m, w, *x[:5], a) == kernels.ejnea_kernel(m, w, *x[:5], b) == -1
         same(a, b)
+        one = [np.ascontiguousarray(v[0]) for v in x[:5]]
+        a, b = np.empty(N), np.empty(N)                         # tau_d of one sample
+        assert (aot.ejnea_sample_kernel(m, w, *one, a)
+                == kernels.ejnea_sample_kernel(m, w, *one, b) == -1)
+        same(a, b)
         a, b = np.empty((T, N, N)), np.empty((T, N, N))
         aot.crba_kernel(m, x[0], a)
         control_kernels.crba_kernel(m, x[0], b)

@@ -34,6 +34,56 @@ def test_crba_equals_rnea_columns_without_gravity(rng, prismatic):
     assert crba(robot, q[0]).shape == (6, 6)
 
 
+def _crba_extended(robot, q):
+    """M(q) by Featherstone's CRBA written with dense 6x6 spatial matrices, in numpy's
+    extended precision (80-bit on x86): the reference for the compiled CRBA's rounding."""
+    ld = np.longdouble
+
+    def skew(v):
+        return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]], dtype=ld)
+
+    N, X, Ic = robot.N, [], []
+    for i in range(N):
+        qi = ld(q[i])
+        c, s = (ld(1), ld(0)) if robot.prismatic[i] else (np.cos(qi), np.sin(qi))
+        R = robot.R_tree[i].astype(ld)
+        E = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]], dtype=ld).T @ R.T
+        r = robot.p_tree[i].astype(ld) + (qi if robot.prismatic[i] else 0) * R[:, 2]
+        Xi = np.zeros((6, 6), ld)
+        Xi[:3, :3] = Xi[3:, 3:] = E
+        Xi[3:, :3] = -E @ skew(r)
+        m, C = ld(robot.mass[i]), skew(robot.com[i].astype(ld))
+        Ii = np.zeros((6, 6), ld)
+        Ii[:3, :3] = robot.inertia[i].astype(ld) - m * C @ C
+        Ii[:3, 3:], Ii[3:, :3], Ii[3:, 3:] = m * C, m * C.T, m * np.eye(3, dtype=ld)
+        X.append(Xi)
+        Ic.append(Ii)
+    S = [np.eye(6, dtype=ld)[:, 5 if robot.prismatic[i] else 2] for i in range(N)]
+    M = np.zeros((N, N), ld)
+    for i in range(N - 1, -1, -1):
+        if i > 0:
+            Ic[i - 1] = Ic[i - 1] + X[i].T @ Ic[i] @ X[i]
+        F = Ic[i] @ S[i]
+        M[i, i] = S[i] @ F
+        for j in range(i, 0, -1):
+            F = X[j].T @ F
+            M[i, j - 1] = M[j - 1, i] = S[j - 1] @ F
+    return M
+
+
+@pytest.mark.parametrize("N, prismatic", [(7, ()), (12, (0, 5)), (30, (3, 17))])
+def test_crba_rounds_like_extended_precision(rng, N, prismatic):
+    """The compiled CRBA carries the subtrees' inertias as (m, m c, I) and moves forces
+    by rotations: its M(q) is within a few rounding errors of the dense CRBA computed in
+    extended precision."""
+    robot = random_robot(rng, N, prismatic)
+    q = rng.uniform(-2, 2, (5, N))
+    M = crba(robot, q)
+    for k in range(5):
+        ref = _crba_extended(robot, q[k])
+        assert np.abs(M[k] - ref).max() <= 4e-16 * N * float(np.abs(ref).max())
+
+
 def test_ldl_rebuilds_M_and_solves(rng):
     robot = random_robot(rng, 7, (2,))
     M = crba(robot, rng.uniform(-2, 2, (3, 7)))

@@ -29,7 +29,7 @@ from functools import partial
 
 from .compiled import (crba_kernel, fl_torque_kernel, ldl_kernel, ldl_solve_kernel,
                        link_acc_jerk_kernel, plant_kernel, rk4_kernel)
-from .engine import (_real, ejnea, finite, motor_side, series, spring_torque,
+from .engine import (_F64, _real, ejnea, finite, motor_side, ready, series, spring_torque,
                      tau_e_derivatives, tip_wrench_in_last_joint)
 from .model import Robot
 from .trajectory import Trajectory
@@ -177,24 +177,32 @@ class FeedbackLinearization:
                                  f"got {gains.array.shape[1]}") from None
         self.robot, self.gains = robot, gains
         self.wrench, self._gains = tip_wrench_in_last_joint(robot, tip_wrench), gains.array
+        self._N, self._model, self._desired_shape = robot.N, robot.model, (5, robot.N)
 
     def torque(self, t, q, dq, tau_e, dtau_e, desired) -> np.ndarray:
         """Motor torque (N,) from one measurement.  `desired` is a Trajectory (evaluated at
         t, in SI) or a (5, N) array of q_d, q_d', q_d'', q_d''', q_d'''' at t."""
-        if hasattr(desired, "evaluate"):
-            qd = desired.evaluate([t], desired.si_scale(self.robot))[:, 0]
-        else:
-            qd = _real("desired", desired)
-            if qd.shape != (5, self.robot.N):
-                raise ValueError(f"desired: expected shape (5, {self.robot.N}) (q_d .. q_d''''), "
-                                 f"got {qd.shape}")
-            if not qd.flags.c_contiguous:
-                qd = np.ascontiguousarray(qd)
-        q, dq, tau_e, dtau_e = _one_sample(self.robot, MEASURED, (q, dq, tau_e, dtau_e))
-        tau = np.empty(self.robot.N)
-        _not_finite(MEASURED + ("desired",), fl_torque_kernel(
-            self.robot.model, self.wrench, self._gains, q, dq, tau_e, dtau_e, qd, tau))
+        N = self._N
+        if not (ready(N, (q, dq, tau_e, dtau_e)) and type(desired) is np.ndarray
+                and desired.dtype is _F64 and desired.shape == self._desired_shape):
+            desired = self._desired(t, desired)                  # convert or refuse
+            q, dq, tau_e, dtau_e = _one_sample(self.robot, MEASURED, (q, dq, tau_e, dtau_e))
+        tau = np.empty(N)
+        k = fl_torque_kernel(self._model, self.wrench, self._gains, q, dq, tau_e, dtau_e,
+                             desired, tau)
+        if k >= 0:
+            _not_finite(MEASURED + ("desired",), k)
         return tau
+
+    def _desired(self, t, desired) -> np.ndarray:
+        """q_d .. q_d'''' at t, (5, N) C-contiguous float64, of a Trajectory or an array."""
+        if hasattr(desired, "evaluate"):
+            return desired.evaluate([t], desired.si_scale(self.robot))[:, 0]
+        qd = _real("desired", desired)
+        if qd.shape != (5, self.robot.N):
+            raise ValueError(f"desired: expected shape (5, {self.robot.N}) (q_d .. q_d''''), "
+                             f"got {qd.shape}")
+        return np.ascontiguousarray(qd)
 
 
 def plant_derivative(robot: Robot, x, tau, tip_wrench=None) -> np.ndarray:

@@ -4,113 +4,167 @@ step (12)-(15), (45)-(52), the plant (4a)-(4b) and its RK4 integration.
 All dynamics come from EJNEA's recursion (`kernels`, orders 0-2) and the CRBA below,
 which moves its spatial quantities with the same joint transform E = Rz(q)^T R_tree^T.
 Every kernel takes the robot's constants whole, packed (`model.pack`), unpacks them once
-(`kernels.unpack`) and trusts its inputs (the API checks them).
+(`kernels.unpack`) and trusts its inputs (the API checks them).  A kernel allocates its
+work once (`step_data`); the functions it calls borrow it (see `kernels.borrow`), so a
+control step or an RK4 step allocates nothing.
 """
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
-from .kernels import (_entries, _finite, _motor, _rz_t, _spring, _tree_t, tau_e_samples,
-                      unpack)
+from .kernels import (Data, _blocks, _entries, _finite, _motor, _rz_t, _spring, _tree,
+                      _tree_t, borrow, cut, cut_data, data_words, unpack)
 from .model import PRISMATIC
 from .registry import (MODE_OPEN_LOOP as OPEN_LOOP, MODE_PD as PD,
                        MODE_PD_GRAVITY as PD_GRAVITY)
 
 
+# ---- the work of one step ---------------------------------------------------------------
+
+class StepData(NamedTuple):
+    """The work arrays of the CRBA, the control step and the plant for N joints: borrowed
+    views of one array, `work`, which the tuple holds (so use a field only while holding
+    its StepData, as the functions below do: it is their argument)."""
+    work: np.ndarray     # the array the fields below are views of
+    trig: np.ndarray     # (N, 2) cos and sin theta_i at the sample's q (`_trig`)
+    E: np.ndarray        # (N, 3, 3) E_i, the rotation from body i-1 to body i
+    r: np.ndarray        # (N, 3) r_i, the origin of body i in body i-1
+    m: np.ndarray        # (N,) the mass of the subtree at body i (CRBA)
+    h: np.ndarray        # (N, 3) its first moment m c about body i's origin, in body i
+    I: np.ndarray        # (N, 3, 3) its inertia about body i's origin, in body i
+    M: np.ndarray        # (N, N) M(q) (46)
+    L: np.ndarray        # (N, N) and
+    D: np.ndarray        # (N,): M = L D L^T
+    cols: np.ndarray     # (1, N, 5) the recursion's input: q, q', q'', q''', q''''
+    outs: np.ndarray     # (1, N, 3) its output: tau_e, tau_e', tau_e''
+    order1: Data         # its work for the orders 0, 0..1, 0..2 (one lane)
+    order2: Data
+    order3: Data
+    acc: np.ndarray      # (2, N) q'', q''' (14)-(15)
+    rhs: np.ndarray      # (N,) the right-hand side of a solve
+    sensed: np.ndarray   # (2, N) tau_e, tau_e' the controller senses (FL in a simulation)
+    tau_e: np.ndarray    # (N,) the plant's spring torques (4a)-(4b)
+
+
+@njit(cache=True)
+def step_data(N) -> StepData:
+    """StepData for N joints: one allocation, cut into its fields (a kernel call pays for
+    one allocation, not for 30, and no reference counts)."""
+    recursion = data_words(N, 1, 1) + data_words(N, 2, 1) + data_words(N, 3, 1)
+    work = np.empty(2 * N + N * 9 + N * 3 + N + N * 3 + N * 9 + 2 * N * N + N + 5 * N + 3 * N
+                    + recursion + 2 * N + N + 2 * N + N)
+    view = borrow(work)               # the StepData returned holds `work`
+    trig, o = cut(view, 0, (N, 2))
+    E, o = cut(view, o, (N, 3, 3))
+    r, o = cut(view, o, (N, 3))
+    m, o = cut(view, o, (N,))
+    h, o = cut(view, o, (N, 3))
+    I, o = cut(view, o, (N, 3, 3))
+    M, o = cut(view, o, (N, N))
+    L, o = cut(view, o, (N, N))
+    D, o = cut(view, o, (N,))
+    cols, o = cut(view, o, (1, N, 5))
+    outs, o = cut(view, o, (1, N, 3))
+    order1, o = cut_data(view, o, N, 1, 1)
+    order2, o = cut_data(view, o, N, 2, 1)
+    order3, o = cut_data(view, o, N, 3, 1)
+    acc, o = cut(view, o, (2, N))
+    rhs, o = cut(view, o, (N,))
+    sensed, o = cut(view, o, (2, N))
+    tau_e, o = cut(view, o, (N,))
+    if o != work.size:
+        raise ValueError("step_data: the sizes of its fields do not add up")
+    return StepData(work, trig, E, r, m, h, I, M, L, D, cols, outs, order1, order2, order3, acc, rhs,
+                    sensed, tau_e)
+
+
 # ---- CRBA (46) ------------------------------------------------------------------------
 
-@njit(cache=True, inline="always")
-def _motion_transform(R, p, prismatic, q, X):
-    """X = ^iX_{i-1} (6x6, [angular; linear]): [[E, 0], [-E [r]x, E]], E = Rz(q)^T R^T,
-    r = p + d R z the origin of joint frame i in body i-1."""
-    c, s = (1.0, 0.0) if prismatic else (np.cos(q), np.sin(q))
-    d = q if prismatic else 0.0
-    r0, r1, r2 = p[0] + d * R[0, 2], p[1] + d * R[1, 2], p[2] + d * R[2, 2]
-    Rs = _entries(R)
-    for b in range(3):                     # column b of E = Rz^T R^T e_b
-        y0, y1, y2 = _tree_t(Rs, 1.0 if b == 0 else 0.0, 1.0 if b == 1 else 0.0,
-                             1.0 if b == 2 else 0.0)
-        X[0, b], X[1, b] = _rz_t(c, s, y0, y1)
-        X[2, b] = y2
-    for a in range(3):                     # lower-left block -E [r]x
-        e0, e1, e2 = X[a, 0], X[a, 1], X[a, 2]
-        X[3 + a, 0] = -(e1 * r2 - e2 * r1)
-        X[3 + a, 1] = -(e2 * r0 - e0 * r2)
-        X[3 + a, 2] = -(e0 * r1 - e1 * r0)
-        for b in range(3):
-            X[a, 3 + b] = 0.0
-            X[3 + a, 3 + b] = X[a, b]
-
-
-@njit(cache=True, inline="always")
-def _spatial_inertia(m, c, I, out):
-    """The body's inertia about its frame's origin: [[I + m [c]x [c]x^T, m [c]x],
-    [m [c]x^T, m 1]]."""
-    for a in range(3):
-        for b in range(3):
-            cc = (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]) * (a == b) - c[a] * c[b]
-            out[a, b] = I[a, b] + m * cc
-            out[a, 3 + b] = out[3 + a, b] = 0.0
-            out[3 + a, 3 + b] = m * (a == b)
-    out[0, 4], out[0, 5], out[1, 5] = -m * c[2], m * c[1], -m * c[0]
-    out[1, 3], out[2, 3], out[2, 4] = m * c[2], -m * c[1], m * c[0]
-    for a in range(3):
-        for b in range(3):
-            out[3 + b, a] = out[a, 3 + b]
+@njit(cache=True)
+def _trig(model, q, data):
+    """data.trig = cos and sin theta of every joint at q (theta = 0 if prismatic), which
+    the CRBA and the recursions of the same sample share."""
+    jtype, trig = borrow((model.jtype, data.trig))
+    for i in range(q.shape[0]):
+        if jtype[i] == PRISMATIC:
+            trig[i, 0], trig[i, 1] = 1.0, 0.0
+        else:
+            trig[i, 0], trig[i, 1] = np.cos(q[i]), np.sin(q[i])
 
 
 @njit(cache=True, nogil=True)
 def crba_kernel(packed, Q, M):
     """M(q) for every sample (46).  Q: (T, N); M: (T, N, N)."""
-    _crba(unpack(packed), Q, M)
+    model, data = unpack(packed), step_data(Q.shape[1])
+    for t in range(Q.shape[0]):
+        _trig(model, Q[t], data)
+        _crba(model, Q[t], M[t], data)
 
 
 @njit(cache=True)
-def _crba(model, Q, M):
-    """M(q) for every sample by the Composite Rigid Body Algorithm (Featherstone 6.2)."""
-    T, N = Q.shape
+def _crba(model, q, M, data):
+    """M(q) by the Composite Rigid Body Algorithm (Featherstone 6.2), data.trig being that
+    of q (`_trig`).  The inertia of the
+    subtree at body i is carried as its mass m, first moment h = m c and inertia I about
+    the body's origin, in body i; moving it to the parent is X_i^T Ic_i X_i for the motion
+    transform X_i = [[E, 0], [-E [r]x, E]]:
+        h' = E^T h + m r,  I' = E^T I E - [h_r]x [r]x - [r]x [h_r]x - m [r]x [r]x,
+    h_r = E^T h.  A force (n, f) moves to the parent as f' = E^T f, n' = E^T n + r x f'."""
+    model, q, M, data = borrow((model, q, M, data))
+    N = q.shape[0]
     jtype, R_tree, p_tree = model.jtype, model.R_tree, model.p_tree   # once, not in loops
     mass, com, inertia = model.mass, model.com, model.inertia
-    X = np.zeros((N, 6, 6))          # ^iX_{i-1}
-    Ic = np.zeros((N, 6, 6))         # composite inertia of the subtree at i
-    XI = np.zeros((6, 6))
-    F = np.zeros(6)
-    G = np.zeros(6)
-    for t in range(T):
-        for i in range(N):
-            _motion_transform(R_tree[i], p_tree[i], jtype[i] == PRISMATIC, Q[t, i], X[i])
-            _spatial_inertia(mass[i], com[i], inertia[i], Ic[i])
-        for i in range(N - 1, -1, -1):
-            if i > 0:               # Ic_{i-1} += X_i^T Ic_i X_i
-                for a in range(6):
-                    for b in range(6):
-                        s = 0.0
-                        for k in range(6):
-                            s += X[i, k, a] * Ic[i, k, b]
-                        XI[a, b] = s
-                for a in range(6):
-                    for b in range(6):
-                        s = 0.0
-                        for k in range(6):
-                            s += XI[a, k] * X[i, k, b]
-                        Ic[i - 1, a, b] += s
-            si = 5 if jtype[i] == PRISMATIC else 2
-            for a in range(6):      # F = Ic_i S_i
-                F[a] = Ic[i, a, si]
-            M[t, i, i] = F[si]
-            j = i
-            while j > 0:            # F = X_j^T F, M_ij = S_{j-1}^T F
-                for a in range(6):
-                    s = 0.0
-                    for k in range(6):
-                        s += X[j, k, a] * F[k]
-                    G[a] = s
-                F[:] = G
-                j -= 1
-                sj = 5 if jtype[j] == PRISMATIC else 2
-                M[t, i, j] = F[sj]
-                M[t, j, i] = F[sj]
+    E, r, m, h, I, trig = data.E, data.r, data.m, data.h, data.I, data.trig
+    for i in range(N):
+        c, s = trig[i, 0], trig[i, 1]
+        d = q[i] if jtype[i] == PRISMATIC else 0.0
+        Rs = _entries(R_tree[i])
+        for b in range(3):                 # column b of E = Rz^T R^T e_b
+            y0, y1, y2 = _tree_t(Rs, 1.0 if b == 0 else 0.0, 1.0 if b == 1 else 0.0,
+                                 1.0 if b == 2 else 0.0)
+            E[i, 0, b], E[i, 1, b] = _rz_t(c, s, y0, y1)
+            E[i, 2, b] = y2
+        for a in range(3):
+            r[i, a] = p_tree[i, a] + d * R_tree[i, a, 2]
+        mi, ci = mass[i], com[i]
+        cc = ci[0] * ci[0] + ci[1] * ci[1] + ci[2] * ci[2]
+        m[i] = mi
+        for a in range(3):                 # I about the origin: I_c - m [c]x [c]x
+            h[i, a] = mi * ci[a]
+            for b in range(3):
+                I[i, a, b] = inertia[i, a, b] + mi * ((cc if a == b else 0.0) - ci[a] * ci[b])
+    for i in range(N - 1, -1, -1):
+        if jtype[i] == PRISMATIC:         # F = Ic_i S_i, S_i = (0, z): (h x z, m z)
+            n0, n1, n2, f0, f1, f2 = h[i, 1], -h[i, 0], 0.0, 0.0, 0.0, m[i]
+            M[i, i] = f2
+        else:                             # S_i = (z, 0): (I z, z x h)
+            n0, n1, n2, f0, f1, f2 = I[i, 0, 2], I[i, 1, 2], I[i, 2, 2], -h[i, 1], h[i, 0], 0.0
+            M[i, i] = n2
+        for j in range(i, 0, -1):         # F to body j-1; M_i,j-1 = S_{j-1}^T F
+            Ej, rj = _entries(E[j]), r[j]
+            f0, f1, f2 = _tree_t(Ej, f0, f1, f2)
+            n0, n1, n2 = _tree_t(Ej, n0, n1, n2)
+            n0, n1, n2 = (n0 + rj[1] * f2 - rj[2] * f1, n1 + rj[2] * f0 - rj[0] * f2,
+                          n2 + rj[0] * f1 - rj[1] * f0)
+            M[i, j - 1] = M[j - 1, i] = f2 if jtype[j - 1] == PRISMATIC else n2
+        if i > 0:                         # Ic_{i-1} += X_i^T Ic_i X_i
+            Ei, ri, mi = _entries(E[i]), r[i], m[i]
+            hr = _tree_t(Ei, h[i, 0], h[i, 1], h[i, 2])
+            hr_r = hr[0] * ri[0] + hr[1] * ri[1] + hr[2] * ri[2]
+            rr = ri[0] * ri[0] + ri[1] * ri[1] + ri[2] * ri[2]
+            for a in range(3):
+                h[i - 1, a] += hr[a] + mi * ri[a]
+            m[i - 1] += mi
+            for b in range(3):            # column b of E^T I E: E^T (I (E e_b))
+                x0, x1, x2 = _tree(_entries(I[i]), E[i, 0, b], E[i, 1, b], E[i, 2, b])
+                col = _tree_t(Ei, x0, x1, x2)
+                for a in range(3):
+                    I[i - 1, a, b] += (col[a] - ri[a] * hr[b] - hr[a] * ri[b]
+                                       - mi * ri[a] * ri[b]
+                                       + ((2.0 * hr_r + mi * rr) if a == b else 0.0))
 
 
 # ---- LDL^T ------------------------------------------------------------------------------
@@ -121,6 +175,7 @@ def _crba(model, Q, M):
 @njit(cache=True)
 def _ldl(A, L, D):
     """A = L D L^T for symmetric positive definite A (unit lower-triangular L)."""
+    A, L, D = borrow((A, L, D))
     n = A.shape[0]
     for j in range(n):
         d = A[j, j]
@@ -139,6 +194,7 @@ def _ldl(A, L, D):
 @njit(cache=True)
 def _ldl_solve(L, D, b, x):
     """x = (L D L^T)^-1 b."""
+    L, D, b, x = borrow((L, D, b, x))
     n = b.shape[0]
     for i in range(n):
         s = b[i]
@@ -171,10 +227,16 @@ def ldl_solve_kernel(L, D, b, x):
 # ---- the control step, one sample (12)-(15), (45)-(52) --------------------------------
 
 @njit(cache=True)
-def _tau_e_one(model, wrench, cols, P, out):
-    """tau_e derivatives 0..P at one sample; cols: (N, P+3) = q, q', ... ."""
-    tau_e_samples(model, wrench, cols.reshape((1,) + cols.shape), P,
-                  out.reshape((1,) + out.shape))
+def _tau_e_one(model, wrench, P, data):
+    """tau_e and its derivatives 0..P at one sample: from q, q', .., q^(P+2) in the first
+    P+3 columns of data.cols[0] (and data.trig of that q) into the first P+1 of
+    data.outs[0]."""
+    if P == 2:
+        _blocks(model, wrench, data.cols, 3, 1, data.outs, data.order3, data.trig)
+    elif P == 1:
+        _blocks(model, wrench, data.cols, 2, 1, data.outs, data.order2, data.trig)
+    else:
+        _blocks(model, wrench, data.cols, 1, 1, data.outs, data.order1, data.trig)
 
 
 @njit(cache=True, inline="always")
@@ -195,26 +257,33 @@ def link_acc_jerk_kernel(packed, wrench, q, dq, tau_e, dtau_e, ddq, d3q):
     computed)."""
     bad = _first_not_finite((q, dq, tau_e, dtau_e))
     if bad < 0:
-        _link_acc_jerk(unpack(packed), wrench, q, dq, tau_e, dtau_e, ddq, d3q)
+        _link_acc_jerk(unpack(packed), wrench, q, dq, tau_e, dtau_e, ddq, d3q,
+                       step_data(q.shape[0]))
     return bad
 
 
 @njit(cache=True)
-def _link_acc_jerk(model, wrench, q, dq, tau_e, dtau_e, ddq, d3q):
+def _link_acc_jerk(model, wrench, q, dq, tau_e, dtau_e, ddq, d3q, data):
     """(14)-(15): q'' and q''' from q, q', tau_e, tau_e' (CRBA, LDL^T, EJNEA_2^*, EJNEA_3^*)."""
+    model, q, dq, tau_e, dtau_e, ddq, d3q, data = borrow((model, q, dq, tau_e, dtau_e, ddq,
+                                                          d3q, data))
     N = q.shape[0]
-    M = np.empty((1, N, N))
-    _crba(model, q.reshape((1, N)), M)                                    # (46)
-    L, D = np.empty((N, N)), np.empty(N)
-    _ldl(M[0], L, D)
-    c2, o2 = np.zeros((N, 3)), np.empty((N, 1))
-    c2[:, 0], c2[:, 1] = q, dq
-    _tau_e_one(model, wrench, c2, 0, o2)                    # n(q, q') = EJNEA_2^*(q, q', 0)
-    _ldl_solve(L, D, tau_e - o2[:, 0], ddq)                 # (47), (49), (51)
-    c3, o3 = np.zeros((N, 4)), np.empty((N, 2))
-    c3[:, 0], c3[:, 1], c3[:, 2] = q, dq, ddq
-    _tau_e_one(model, wrench, c3, 1, o3)                    # EJNEA_3^*(q, q', q'', 0)
-    _ldl_solve(L, D, dtau_e - o3[:, 1], d3q)                # (48), (50), (52)
+    cols, outs, b = data.cols[0], data.outs[0], data.rhs
+    _trig(model, q, data)
+    _crba(model, q, data.M, data)                                         # (46)
+    _ldl(data.M, data.L, data.D)
+    for i in range(N):
+        cols[i, 0], cols[i, 1], cols[i, 2] = q[i], dq[i], 0.0
+    _tau_e_one(model, wrench, 0, data)                      # n(q, q') = EJNEA_2^*(q, q', 0)
+    for i in range(N):
+        b[i] = tau_e[i] - outs[i, 0]
+    _ldl_solve(data.L, data.D, b, ddq)                      # (47), (49), (51)
+    for i in range(N):
+        cols[i, 2], cols[i, 3] = ddq[i], 0.0
+    _tau_e_one(model, wrench, 1, data)                      # EJNEA_3^*(q, q', q'', 0)
+    for i in range(N):
+        b[i] = dtau_e[i] - outs[i, 1]
+    _ldl_solve(data.L, data.D, b, d3q)                      # (48), (50), (52)
 
 
 @njit(cache=True, nogil=True)
@@ -225,26 +294,28 @@ def fl_torque_kernel(packed, wrench, gains, q, dq, tau_e, dtau_e, qd, tau):
     if bad < 0:
         if not _finite(qd):
             return 4
-        _fl_torque(unpack(packed), wrench, gains, q, dq, tau_e, dtau_e, qd, tau)
+        _fl_torque(unpack(packed), wrench, gains, q, dq, tau_e, dtau_e, qd, tau,
+                   step_data(q.shape[0]))
     return bad
 
 
 @njit(cache=True)
-def _fl_torque(model, wrench, gains, q, dq, tau_e, dtau_e, qd, tau):
+def _fl_torque(model, wrench, gains, q, dq, tau_e, dtau_e, qd, tau, data):
     """The feedback-linearizing torque (12)-(13), (45).  qd: (5, N) desired q_d..q_d''''."""
+    model, gains, q, dq, qd, tau, data = borrow((model, gains, q, dq, qd, tau, data))
     N = q.shape[0]
-    ddq, d3q = np.empty(N), np.empty(N)
-    _link_acc_jerk(model, wrench, q, dq, tau_e, dtau_e, ddq, d3q)
-    c = np.empty((N, 5))
-    c[:, 0], c[:, 1], c[:, 2], c[:, 3] = q, dq, ddq, d3q
-    c[:, 4] = (qd[4] + gains[3] * (qd[3] - d3q) + gains[2] * (qd[2] - ddq)     # (13)
-               + gains[1] * (qd[1] - dq) + gains[0] * (qd[0] - q))
-    o = np.empty((N, 3))
-    _tau_e_one(model, wrench, c, 2, o)                                  # (45)
+    ddq, d3q, cols, outs = data.acc[0], data.acc[1], data.cols[0], data.outs[0]
+    _link_acc_jerk(model, wrench, q, dq, tau_e, dtau_e, ddq, d3q, data)
+    for i in range(N):
+        cols[i, 0], cols[i, 1], cols[i, 2], cols[i, 3] = q[i], dq[i], ddq[i], d3q[i]
+        cols[i, 4] = (qd[4, i] + gains[3, i] * (qd[3, i] - d3q[i])               # (13)
+                      + gains[2, i] * (qd[2, i] - ddq[i]) + gains[1, i] * (qd[1, i] - dq[i])
+                      + gains[0, i] * (qd[0, i] - q[i]))
+    _tau_e_one(model, wrench, 2, data)                                  # (45)
     B, F, K, ks = model.B, model.F, model.K, model.spring
     for i in range(N):                                                  # (42)-(43)
-        tau[i] = _motor(B[i], F[i], K[i], ks[i], q[i], dq[i], ddq[i], o[i, 0], o[i, 1],
-                        o[i, 2])[3]
+        tau[i] = _motor(B[i], F[i], K[i], ks[i], q[i], dq[i], ddq[i], outs[i, 0],
+                        outs[i, 1], outs[i, 2])[3]
 
 
 # ---- the plant (4a)-(4b) and its integration -------------------------------------------
@@ -252,65 +323,73 @@ def _fl_torque(model, wrench, gains, q, dq, tau_e, dtau_e, qd, tau):
 @njit(cache=True, nogil=True)
 def plant_kernel(packed, wrench, x, tau, dx):
     """(4a)-(4b), see `_plant`."""
-    _plant(unpack(packed), wrench, x, tau, dx)
+    _plant(unpack(packed), wrench, x, tau, dx, step_data(tau.shape[0]))
 
 
 @njit(cache=True)
-def _plant(model, wrench, x, tau, dx):
+def _plant(model, wrench, x, tau, dx, data):
     """dx/dt for x = (q, theta_m, q', theta_m'):
         M(q) q'' + n(q, q') = tau_e                                  (4a)
         B theta_m'' + F theta_m' + tau_e = tau                       (4b)
     with tau_e = psi(theta_m - q) (linear or polynomial spring) and the tip's wrench."""
+    model, x, tau, dx, data = borrow((model, x, tau, dx, data))
     N = tau.shape[0]
     q, th, dq, dth = x[:N], x[N:2 * N], x[2 * N:3 * N], x[3 * N:]
-    tau_e = np.empty(N)
-    K, ks = model.K, model.spring
+    tau_e, b, cols, outs = data.tau_e, data.rhs, data.cols[0], data.outs[0]
+    B, F, K, ks = model.B, model.F, model.K, model.spring
     for i in range(N):
         tau_e[i] = _spring(K[i], ks[i], th[i] - q[i])[0]
-    M = np.empty((1, N, N))
-    _crba(model, q.reshape((1, N)), M)
-    L, D = np.empty((N, N)), np.empty(N)
-    _ldl(M[0], L, D)
-    c = np.zeros((N, 3))
-    c[:, 0], c[:, 1] = q, dq
-    o = np.empty((N, 1))
-    _tau_e_one(model, wrench, c, 0, o)
-    dx[:N] = dq
-    dx[N:2 * N] = dth
-    _ldl_solve(L, D, tau_e - o[:, 0], dx[2 * N:3 * N])                  # (4a)
-    dx[3 * N:] = (tau - model.F * dth - tau_e) / model.B                 # (4b)
+    _trig(model, q, data)
+    _crba(model, q, data.M, data)
+    _ldl(data.M, data.L, data.D)
+    for i in range(N):
+        cols[i, 0], cols[i, 1], cols[i, 2] = q[i], dq[i], 0.0
+    _tau_e_one(model, wrench, 0, data)
+    for i in range(N):
+        dx[i], dx[N + i] = dq[i], dth[i]
+        b[i] = tau_e[i] - outs[i, 0]
+    _ldl_solve(data.L, data.D, b, dx[2 * N:3 * N])                      # (4a)
+    for i in range(N):
+        dx[3 * N + i] = (tau[i] - F[i] * dth[i] - tau_e[i]) / B[i]      # (4b)
 
 
 @njit(cache=True)
-def _torque(mode, ctrl, wrench, plant, gains, x, qd, ref, tau_ff, tau):
+def _torque(mode, ctrl, wrench, plant, gains, x, qd, ref, tau_ff, tau, data):
     """The torque at state x: feedback linearization (FL: gains K0..K3), the feedforward
     alone (OPEN_LOOP), or the motor-side PD with feedforward (PD, PD_GRAVITY: gains[0] =
     KP, gains[1] = KD, ref = theta_m,ref and its derivative)
         tau = tau_ff + KP (theta_m,ref - theta_m) + KD (theta_m,ref' - theta_m')
     with tau_ff given (PD) or the gravity torque g(q) = tau_e(q, 0, 0) of the controller's
     model at the measured q (PD_GRAVITY)."""
+    ctrl, plant, gains, x, qd, ref, tau_ff, tau, data = borrow((ctrl, plant, gains, x, qd, ref,
+                                                                tau_ff, tau, data))
     N = tau.shape[0]
     if mode == OPEN_LOOP:
-        tau[:] = tau_ff
+        for i in range(N):
+            tau[i] = tau_ff[i]
         return
     q, th, dq, dth = x[:N], x[N:2 * N], x[2 * N:3 * N], x[3 * N:]
     if mode == PD or mode == PD_GRAVITY:
         if mode == PD_GRAVITY:
-            c, o = np.zeros((N, 3)), np.empty((N, 1))
-            c[:, 0] = q
-            _tau_e_one(ctrl, wrench, c, 0, o)                  # g(q): (4a) at rest
-            tau[:] = o[:, 0]
+            cols = data.cols[0]
+            for i in range(N):
+                cols[i, 0], cols[i, 1], cols[i, 2] = q[i], 0.0, 0.0
+            _trig(ctrl, q, data)
+            _tau_e_one(ctrl, wrench, 0, data)                  # g(q): (4a) at rest
+            for i in range(N):
+                tau[i] = data.outs[0, i, 0]
         else:
-            tau[:] = tau_ff
+            for i in range(N):
+                tau[i] = tau_ff[i]
         for i in range(N):
             tau[i] += gains[0, i] * (ref[0, i] - th[i]) + gains[1, i] * (ref[1, i] - dth[i])
         return
-    tau_e, dtau_e = np.empty(N), np.empty(N)
+    tau_e, dtau_e = data.sensed[0], data.sensed[1]
     K, ks = plant.K, plant.spring
     for i in range(N):                                        # sensed from the plant
         p, d1, _d2 = _spring(K[i], ks[i], th[i] - q[i])
         tau_e[i], dtau_e[i] = p, d1 * (dth[i] - dq[i])
-    _fl_torque(ctrl, wrench, gains, q, dq, tau_e, dtau_e, qd, tau)
+    _fl_torque(ctrl, wrench, gains, q, dq, tau_e, dtau_e, qd, tau, data)
 
 
 @njit(cache=True, inline="always")
@@ -324,6 +403,13 @@ def _diverged(x, tau, q_d, max_error):
         if not np.isfinite(tau[i]) or abs(q_d[i] - x[i]) > max_error[i]:
             return True
     return False
+
+
+@njit(cache=True, inline="always")
+def _stage(x, h, k, out):
+    """out = x + h k."""
+    for i in range(x.shape[0]):
+        out[i] = x[i] + h * k[i]
 
 
 @njit(cache=True, nogil=True)
@@ -340,41 +426,44 @@ def rk4_kernel(mode, ctrl, ctrl_wrench, plant, plant_wrench, gains, max_error, x
     |q_d - q| exceeds max_error (N,): the run stops there, x is that state and nothing
     from s on is recorded."""
     N = gains.shape[1]
-    ctrl, plant = unpack(ctrl), unpack(plant)
+    ctrl, plant, data = unpack(ctrl), unpack(plant), step_data(N)
+    gains, max_error, x, desired, ref, tau_ff, end, ref_end, tau_ff_end, xs, taus = borrow(
+        (gains, max_error, x, desired, ref, tau_ff, end, ref_end, tau_ff_end, xs, taus))
     k1, k2, k3, k4 = np.empty(4 * N), np.empty(4 * N), np.empty(4 * N), np.empty(4 * N)
     xt = np.empty(4 * N)
-    tau = np.empty(N)
-    held = np.empty(N)
+    tau, held = np.empty(N), np.empty(N)
     for s in range(n_steps):
         j = 2 * s
         if hold > 0 and s % hold == 0:
             _torque(mode, ctrl, ctrl_wrench, plant, gains, x, desired[j], ref[j], tau_ff[j],
-                    held)
+                    held, data)
         if hold > 0:
-            tau[:] = held
+            for i in range(N):
+                tau[i] = held[i]
         else:
             _torque(mode, ctrl, ctrl_wrench, plant, gains, x, desired[j], ref[j], tau_ff[j],
-                    tau)
+                    tau, data)
         if _diverged(x, tau, desired[j, 0], max_error):
             return s
         if s % every == 0:
             xs[s // every] = x
             taus[s // every] = tau
-        _plant(plant, plant_wrench, x, tau, k1)
-        xt[:] = x + 0.5 * h * k1
+        _plant(plant, plant_wrench, x, tau, k1, data)
+        _stage(x, 0.5 * h, k1, xt)
         if hold == 0:
             _torque(mode, ctrl, ctrl_wrench, plant, gains, xt, desired[j + 1], ref[j + 1],
-                    tau_ff[j + 1], tau)
-        _plant(plant, plant_wrench, xt, tau, k2)
-        xt[:] = x + 0.5 * h * k2
+                    tau_ff[j + 1], tau, data)
+        _plant(plant, plant_wrench, xt, tau, k2, data)
+        _stage(x, 0.5 * h, k2, xt)
         if hold == 0:
             _torque(mode, ctrl, ctrl_wrench, plant, gains, xt, desired[j + 1], ref[j + 1],
-                    tau_ff[j + 1], tau)
-        _plant(plant, plant_wrench, xt, tau, k3)
-        xt[:] = x + h * k3
+                    tau_ff[j + 1], tau, data)
+        _plant(plant, plant_wrench, xt, tau, k3, data)
+        _stage(x, h, k3, xt)
         if hold == 0:
             _torque(mode, ctrl, ctrl_wrench, plant, gains, xt, end[s], ref_end[s],
-                    tau_ff_end[s], tau)
-        _plant(plant, plant_wrench, xt, tau, k4)
-        x += h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+                    tau_ff_end[s], tau, data)
+        _plant(plant, plant_wrench, xt, tau, k4, data)
+        for i in range(4 * N):
+            x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     return -1

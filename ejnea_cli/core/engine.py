@@ -12,7 +12,8 @@ from functools import partial
 
 import numpy as np
 
-from .compiled import ejnea_kernel, motor_kernel, spring_kernel, tau_e_kernel
+from .compiled import (ejnea_kernel, ejnea_sample_kernel, motor_kernel, spring_kernel,
+                       tau_e_kernel)
 from .cores import LANES, cores, on_all_cores
 from .model import Robot
 
@@ -53,6 +54,16 @@ def series(robot: Robot, names, values):
             a = np.ascontiguousarray(a)
         out.append(a[None] if len(shape) == 1 else a)
     return out, len(shape) == 1
+
+
+def ready(N, arrays) -> bool:
+    """Whether every array is already one sample as the single-sample kernels take it: a
+    float64 (N,) array, of any strides.  The controller's case, checked in ~0.1 us an
+    array; anything else goes the general way (`series`), which converts or refuses it."""
+    for a in arrays:
+        if type(a) is not np.ndarray or a.dtype is not _F64 or a.ndim != 1 or a.size != N:
+            return False
+    return True
 
 
 def finite(name, a) -> np.ndarray:
@@ -137,7 +148,7 @@ def ejnea3(robot: Robot, q, dq, ddq, d3q, tip_wrench=None) -> np.ndarray:
 def elastic_torques(robot: Robot, q, dq, ddq, d3q, d4q, tip_wrench=None):
     """(tau_e, tau_e', tau_e''), each shaped like q: (39)-(41) along the link motion."""
     d = tau_e_derivatives(robot, (q, dq, ddq, d3q, d4q), tip_wrench)
-    return tuple(x[0] for x in d) if np.ndim(q) == 1 else tuple(d)
+    return tuple(d[:, 0].copy()) if np.ndim(q) == 1 else tuple(d)
 
 
 # ---- the motor side (7)-(10), (42)-(43), outside the link recursion -------------------
@@ -180,7 +191,15 @@ def motor_layer(robot: Robot, q, dq, ddq, tau_e, dtau_e, ddtau_e):
 
 def ejnea(robot: Robot, q, dq, ddq, d3q, d4q, tip_wrench=None) -> np.ndarray:
     """tau_d = EJNEA(q_d, q_d', q_d'', q_d''', q_d'''') (44), shaped like q."""
-    qs, single = series(robot, MOTION, (q, dq, ddq, d3q, d4q))
+    motion = (q, dq, ddq, d3q, d4q)
+    if ready(robot.N, motion):                   # one sample, as the kernel takes it
+        tau = np.empty(robot.N)
+        k = ejnea_sample_kernel(robot.model, _NO_WRENCH if tip_wrench is None else
+                                tip_wrench_in_last_joint(robot, tip_wrench), *motion, tau)
+        if k >= 0:
+            _answer(k, motion)
+        return tau
+    qs, single = series(robot, MOTION, motion)
     wrench = tip_wrench_in_last_joint(robot, tip_wrench)
     T = qs[0].shape[0]
     tau = np.empty(qs[0].shape)
@@ -190,11 +209,17 @@ def ejnea(robot: Robot, q, dq, ddq, d3q, d4q, tip_wrench=None) -> np.ndarray:
         bad = on_all_cores([partial(ejnea_kernel, robot.model, wrench, *(x[a:b] for x in qs),
                                     tau[a:b]) for a, b in _parts(T)])
     for k in bad:
-        if k == len(MOTION):
-            raise ValueError(OVERFLOW.format("tau"))
-        if k >= 0:
-            finite(MOTION[k], qs[k])              # names the argument
+        _answer(k, qs)
     return tau[0] if single else tau
+
+
+def _answer(k, motion):
+    """The EJNEA kernel's answer k: -1 (computed), the index of the argument of `motion`
+    that is not finite, or len(MOTION) (tau overflowed)."""
+    if k == len(MOTION):
+        raise ValueError(OVERFLOW.format("tau"))
+    if k >= 0:
+        finite(MOTION[k], motion[k])              # names the argument
 
 
 def rigid_from_tau_e(robot: Robot, tau_e, dq, ddq) -> np.ndarray:

@@ -58,8 +58,14 @@ derivatives of E_i come from those of cos(theta_i) and sin(theta_i).
 """
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.core import cgutils
+from numba.core.imputils import impl_ret_borrowed
+from numba.extending import intrinsic
+from numba.np.arrayobj import populate_array
 
 from .cores import LANES
 from .model import PRISMATIC, Model
@@ -107,6 +113,85 @@ EQUATIONS = {
 STRETCH = 4 * LANES   # samples that ejnea_kernel takes through the recursion at a time
 
 
+# ---- borrowing: views without reference counts ----------------------------------------
+# numba counts the references to every array, and each view of one (S[i, W], R_tree[i])
+# costs an atomic increment and a call to decrement it again, ~5 ns.  The recursion takes
+# some 40 views a body: for one sample they cost more than its arithmetic.  An array that
+# a function is handed outlives the function's call, so the function can borrow it: use it
+# without counting.  The rule in these kernels: borrow the arguments, at the top of a
+# function; never return or keep what was borrowed, never borrow what the function
+# allocates itself (it would be freed after its last counted use).
+
+def _borrowed(context, builder, ty, value):
+    if isinstance(ty, types.Array):
+        src = context.make_array(ty)(context, builder, value)
+        dst = context.make_array(ty)(context, builder)
+        for f in ("nitems", "itemsize", "data", "shape", "strides"):
+            setattr(dst, f, getattr(src, f))
+        dst.meminfo = cgutils.get_null_value(dst.meminfo.type)
+        dst.parent = cgutils.get_null_value(dst.parent.type)
+        return dst._getvalue()
+    if isinstance(ty, types.BaseTuple):
+        for k, t in enumerate(ty):
+            value = builder.insert_value(value, _borrowed(context, builder, t,
+                                                          builder.extract_value(value, k)), k)
+    return value
+
+
+@intrinsic
+def borrow(typingctx, x):
+    """x, an array or a tuple of them (a Model, a Data), without reference counts: its
+    views then cost nothing.  See the rule above."""
+    def codegen(context, builder, signature, args):
+        return _borrowed(context, builder, x, args[0])
+    return x(x), codegen
+
+
+def _shaped(context, builder, a, value, shape, dims, meminfo):
+    """The array struct of a's memory as a C-contiguous array of shape `dims`."""
+    src = context.make_array(a)(context, builder, value)
+    dims = [context.cast(builder, d, t, types.intp)
+            for d, t in zip(cgutils.unpack_tuple(builder, dims), shape)]
+    itemsize = context.get_constant(types.intp, context.get_abi_sizeof(
+        context.get_data_type(a.dtype)))
+    strides, step = [], itemsize
+    for d in reversed(dims):
+        strides.insert(0, step)
+        step = builder.mul(step, d)
+    out = context.make_array(types.Array(a.dtype, len(shape), "C"))(context, builder)
+    populate_array(out, data=src.data, shape=dims, strides=strides, itemsize=itemsize,
+                   meminfo=src.meminfo if meminfo else None)
+    return out._getvalue()
+
+
+@intrinsic
+def borrow_as(typingctx, a, shape):
+    """a's memory borrowed as a C-contiguous array of the given shape (which a's size must
+    hold): its strides are computed here from the shape, so that they are constants
+    where the shape's entries are."""
+    def codegen(context, builder, signature, args):
+        return _shaped(context, builder, a, args[0], shape, args[1], False)
+    return types.Array(a.dtype, len(shape), "C")(a, shape), codegen
+
+
+@intrinsic
+def shaped(typingctx, a, shape):
+    """a's memory as a C-contiguous array of the given shape (which a's size must hold),
+    holding a reference to a: `a.reshape(shape)` without the general case's call."""
+    def codegen(context, builder, signature, args):
+        out = _shaped(context, builder, a, args[0], shape, args[1], True)
+        return impl_ret_borrowed(context, builder, signature.return_type, out)
+    return types.Array(a.dtype, len(shape), "C")(a, shape), codegen
+
+
+class Data(NamedTuple):
+    """The per-call work of the recursion for K orders in blocks of `lanes` samples
+    (`recursion_data`), which the caller allocates and `_blocks` borrows."""
+    S: np.ndarray      # (N+1, SEQUENCES, K, 3, lanes) the bodies' sequences, body 0 the base
+    TD: np.ndarray     # (N, 2, K+2, lanes) theta, d of each joint and their derivatives
+    CS: np.ndarray     # (N, 2, K, lanes) cos, sin theta of each joint and their derivatives
+
+
 # The work array of a block, S[body, sequence] = one derivative sequence (K, 3, lanes) of
 # one body, order k = derivative k (body 0 is the base, body i+1 moves with joint i):
 W, AL, A = 0, 1, 2    # angular velocity omega (17)-(19), acceleration gamma (18)-(20),
@@ -123,26 +208,28 @@ SEQUENCES = 10
 
 @njit(cache=True, forceinline=True)
 def unpack(packed) -> Model:
-    """The Model of a packed one (`model.pack`): views of it, field by field."""
+    """The Model of a packed one (`model.pack`): views of it, field by field, borrowed
+    (`packed` is the kernel's argument)."""
+    packed = borrow(packed)
     N, M = int(packed[0]), int(packed[1])
     o = 2
     jtype = packed[o:o + N]
     o += N
-    R_tree = packed[o:o + 9 * N].reshape((N, 3, 3))
+    R_tree = borrow_as(packed[o:], (N, 3, 3))
     o += 9 * N
-    p_tree = packed[o:o + 3 * N].reshape((N, 3))
+    p_tree = borrow_as(packed[o:], (N, 3))
     o += 3 * N
     mass = packed[o:o + N]
     o += N
-    com = packed[o:o + 3 * N].reshape((N, 3))
+    com = borrow_as(packed[o:], (N, 3))
     o += 3 * N
-    inertia = packed[o:o + 9 * N].reshape((N, 3, 3))
+    inertia = borrow_as(packed[o:], (N, 3, 3))
     o += 9 * N
     gravity = packed[o:o + 3]
     o += 3
     B, K, F = packed[o:o + N], packed[o + N:o + 2 * N], packed[o + 2 * N:o + 3 * N]
     o += 3 * N
-    spring = packed[o:o + N * M].reshape((N, M))
+    spring = borrow_as(packed[o:], (N, M))
     return Model(jtype, R_tree, p_tree, mass, com, inertia, gravity, B, K, F, spring)
 
 
@@ -313,12 +400,12 @@ def _add(x, out, K, L):
 
 
 @njit(cache=True, forceinline=True)
-def _constant(out, v, K, L):
-    """out = (v, 0, 0, ...), the sequence of a constant vector."""
+def _constant(out, v, K, L, sign):
+    """out = sign (v, 0, 0, ...), the sequence of a constant vector."""
     for l in range(L):
         for k in range(K):
             for e in range(3):
-                out[k, e, l] = v[e] if k == 0 else 0.0
+                out[k, e, l] = sign * v[e] if k == 0 else 0.0
 
 
 @njit(cache=True, forceinline=True)
@@ -332,18 +419,26 @@ def _zero(out, K, L):
 # ---- EJNEA: the forward and the backward step of one body -----------------------------
 
 @njit(cache=True, inline="always")
-def _joint_motion(prismatic, Q, lo, i, qd, cs, K, L):
+def _joint_motion(prismatic, Q, lo, i, qd, cs, K, L, trig):
     """theta^(k) (revolute) or d^(k) (prismatic) of joint i into qd (2, K+2, lanes), the
-    other zero; cos theta, sin theta and their derivatives into cs (2, K, lanes)."""
-    qd[:] = 0.0
-    cs[:] = 0.0
+    other zero; cos theta, sin theta and their derivatives into cs (2, K, lanes), cos and
+    sin theta themselves from trig[i] when the caller has them (see `_blocks`)."""
+    for l in range(L):
+        for m in range(2):
+            for k in range(K + 2):
+                qd[m, k, l] = 0.0
+            for k in range(K):
+                cs[m, k, l] = 0.0
     q = qd[1] if prismatic else qd[0]
     for k in range(K + 2):
         for l in range(L):
             q[k, l] = Q[lo + l, i, k]
     th, c, s = qd[0], cs[0], cs[1]
-    for l in range(L):
-        c[0, l], s[0, l] = np.cos(th[0, l]), np.sin(th[0, l])
+    if trig.shape[0] > 0:
+        c[0, 0], s[0, 0] = trig[i, 0], trig[i, 1]
+    else:
+        for l in range(L):
+            c[0, l], s[0, l] = np.cos(th[0, l]), np.sin(th[0, l])
     for k in range(K - 1):                          # c' = -s theta', s' = c theta'
         for j in range(k + 1):
             b = _BINOM[k, j]
@@ -353,30 +448,70 @@ def _joint_motion(prismatic, Q, lo, i, qd, cs, K, L):
 
 
 @njit(cache=True)
-def _blocks(model, wrench, Q, K, lanes, out):
+def recursion_data(N, K, lanes) -> Data:
+    """The work arrays of `_blocks` for N bodies, K orders, `lanes` samples a block."""
+    return Data(np.empty((N + 1, SEQUENCES, K, 3, lanes)), np.empty((N, 2, K + 2, lanes)),
+                np.empty((N, 2, K, lanes)))
+
+
+@njit(cache=True, inline="always")
+def data_words(N, K, lanes):
+    """The float64 words of `recursion_data(N, K, lanes)`."""
+    return ((N + 1) * SEQUENCES * K * 3 + N * 2 * (K + 2) + N * 2 * K) * lanes
+
+
+@njit(cache=True, inline="always")
+def cut(work, o, shape):
+    """The view of `work` from offset o in the given shape, borrowed (as `work` is: its
+    holder is the caller's caller), and the offset after it."""
+    n = 1
+    for d in shape:
+        n *= d
+    if o + n > work.size:
+        raise ValueError("cut: the views take more than their work array")
+    return borrow_as(work[o:], shape), o + n
+
+
+@njit(cache=True, inline="always")
+def cut_data(work, o, N, K, lanes):
+    """`recursion_data(N, K, lanes)` cut from `work` (see `cut`)."""
+    S, o = cut(work, o, (N + 1, SEQUENCES, K, 3, lanes))
+    TD, o = cut(work, o, (N, 2, K + 2, lanes))
+    CS, o = cut(work, o, (N, 2, K, lanes))
+    return Data(S, TD, CS), o
+
+
+@njit(cache=True)
+def _blocks(model, wrench, Q, K, lanes, out, data, trig):
     """tau_e and its derivatives up to order K-1 for every sample of Q (T, N, K+2: q and
-    its derivatives) into out (T, N, K), in blocks of `lanes` samples.  K and lanes are
-    compile-time constants (numba compiles one version of each), so the work arrays
-    have constant strides.
+    its derivatives) into out (T, N, K), in blocks of `lanes` samples, working in `data`
+    (`recursion_data(N, K, lanes)`).  trig: cos and sin theta of every joint (N, 2) when
+    the caller has them for its one sample (`control_kernels._trig`), else (0, 2).  K and
+    lanes are compile-time constants (numba
+    compiles one version of each), and the work arrays are taken in shapes made of them,
+    so they have constant strides.
 
     One loop over the bodies is the forward step (17)-(32), one the backward step
     (33)-(41).  They are written here, in one function, over views of the work array
     taken by name (a step of its own would take them again, and the compiler does not
     remove the reference counting of so many views: it costs more than the arithmetic)."""
+    model, wrench, Q, out, trig = borrow((model, wrench, Q, out, trig))
     T, N = Q.shape[0], Q.shape[1]
+    if data.S.size != (N + 1) * SEQUENCES * K * 3 * lanes:
+        raise ValueError("recursion data of another shape")
     jtype, R_tree, p_tree = model.jtype, model.R_tree, model.p_tree   # once, not in loops
     mass, com, inertia = model.mass, model.com, model.inertia
-    S = np.empty((N + 1, SEQUENCES, K, 3, lanes))      # the bodies' sequences, 0 the base
-    TD = np.empty((N, 2, K + 2, lanes))                # theta, d of each joint
-    CS = np.empty((N, 2, K, lanes))                    # cos, sin theta of each joint
-    f_tip, n_tip, minus_g = wrench[:3], wrench[3:], -model.gravity
+    S = borrow_as(data.S, (N + 1, SEQUENCES, K, 3, lanes))  # the bodies' sequences, 0 the base
+    TD = borrow_as(data.TD, (N, 2, K + 2, lanes))           # theta, d of each joint
+    CS = borrow_as(data.CS, (N, 2, K, lanes))               # cos, sin theta of each joint
+    f_tip, n_tip = wrench[:3], wrench[3:]
     for lo in range(0, T, lanes):
         L = 1 if lanes == 1 else min(lanes, T - lo)      # one lane: a constant, no loops
         _zero(S[0, W], K, L)
         _zero(S[0, AL], K, L)
-        _constant(S[0, A], minus_g, K, L)                                # a_0 = -g
+        _constant(S[0, A], model.gravity, K, L, -1.0)                    # a_0 = -g
         for i in range(N):
-            _joint_motion(jtype[i] == PRISMATIC, Q, lo, i, TD[i], CS[i], K, L)
+            _joint_motion(jtype[i] == PRISMATIC, Q, lo, i, TD[i], CS[i], K, L, trig)
         # ---- the forward step, base to tip: body i+1 (joint i) from body i ----------------
         for i in range(N):
             th, d, cs = TD[i, 0], TD[i, 1], CS[i]
@@ -415,8 +550,8 @@ def _blocks(model, wrench, Q, K, lanes, out):
         for i in range(N - 1, -1, -1):
             f, n, f_m, n_m = S[i + 1, FW], S[i + 1, NW], S[i + 1, FM], S[i + 1, NM]
             if i == N - 1:              # f_{N+1}, n_{N+1}: what the tip exerts, in frame N
-                _constant(f, f_tip, K, L)
-                _constant(n, n_tip, K, L)
+                _constant(f, f_tip, K, L, 1.0)
+                _constant(n, n_tip, K, L, 1.0)
             else:
                 cs = CS[i + 1]
                 _to_parent(R_tree[i + 1], cs, S[i + 2, FW], f, K, L)        # E^T f_{i+1}
@@ -438,12 +573,13 @@ def _blocks(model, wrench, Q, K, lanes, out):
 def _by_order(model, wrench, Q, P, lanes, out):
     """`_blocks` with the order P as a constant: each order is compiled on its own, its
     Leibniz sums unrolled.  `lanes` is a constant of the caller's."""
+    N, no_trig = Q.shape[1], np.empty((0, 2))
     if P == 2:
-        _blocks(model, wrench, Q, 3, lanes, out)
+        _blocks(model, wrench, Q, 3, lanes, out, recursion_data(N, 3, lanes), no_trig)
     elif P == 1:
-        _blocks(model, wrench, Q, 2, lanes, out)
+        _blocks(model, wrench, Q, 2, lanes, out, recursion_data(N, 2, lanes), no_trig)
     else:
-        _blocks(model, wrench, Q, 1, lanes, out)
+        _blocks(model, wrench, Q, 1, lanes, out, recursion_data(N, 1, lanes), no_trig)
 
 
 @njit(cache=True, nogil=True)
@@ -452,13 +588,6 @@ def tau_e_kernel(packed, wrench, Q, P, out):
     out (T, N, P+1).  wrench: (f, n) the tip exerts on the environment, in joint frame N
     about its origin.  Releases the GIL: threads run it on parts of a batch."""
     _by_order(unpack(packed), wrench, Q, P, LANES, out)
-
-
-@njit(cache=True)
-def tau_e_samples(model, wrench, Q, P, out):
-    """The same, one sample at a time (a controller's call): blocks of one lane, so the
-    work array is small and no lane is idle."""
-    _by_order(model, wrench, Q, P, 1, out)
 
 
 # ---- the motor side (7)-(10), (42)-(43), outside the link recursion -------------------
@@ -568,10 +697,30 @@ def ejnea_kernel(packed, wrench, q, dq, ddq, d3q, d4q, tau):
     0..4 of an input that holds a value that is not finite (tau is then not
     computed), or 5 when tau overflows (finite inputs too large)."""
     T, N = q.shape
-    model = unpack(packed)
+    n = min(T, STRETCH)
+    return _ejnea(unpack(packed), wrench, q, dq, ddq, d3q, d4q, tau,
+                  np.empty(n * N * 8 + data_words(N, 3, 1 if T == 1 else LANES)))
+
+
+@njit(cache=True, nogil=True)
+def ejnea_sample_kernel(packed, wrench, q, dq, ddq, d3q, d4q, tau):
+    """`ejnea_kernel` for one sample: q .. d4q and tau (N,)."""
+    q, dq, ddq, d3q, d4q, tau = borrow((q, dq, ddq, d3q, d4q, tau))
+    return _ejnea(unpack(packed), wrench, q[None], dq[None], ddq[None], d3q[None], d4q[None],
+                  tau[None], np.empty(q.shape[0] * 8 + data_words(q.shape[0], 3, 1)))
+
+
+@njit(cache=True)
+def _ejnea(model, wrench, q, dq, ddq, d3q, d4q, tau, work):
+    """`ejnea_kernel` in `work`: its views Q, e and the recursion's data."""
+    q, dq, ddq, d3q, d4q, tau, work = borrow((q, dq, ddq, d3q, d4q, tau, work))
+    T, N = q.shape
     B, F, K, ks = model.B, model.F, model.K, model.spring
-    Q = np.empty((min(T, STRETCH), N, 5))
-    e = np.empty((min(T, STRETCH), N, 3))
+    n = min(T, STRETCH)
+    Q, o = cut(work, 0, (n, N, 5))
+    e, o = cut(work, o, (n, N, 3))
+    data, o = cut_data(work, o, N, 3, 1 if T == 1 else LANES)
+    no_trig = np.empty((0, 2))
     for lo in range(0, T, STRETCH):
         n = min(STRETCH, T - lo)
         probe = 0.0                       # x * 0 is nan for an inf or a nan, else 0
@@ -585,9 +734,9 @@ def ejnea_kernel(packed, wrench, q, dq, ddq, d3q, d4q, tau):
                 if not _finite(x):
                     return k
         if T == 1:
-            _blocks(model, wrench, Q, 3, 1, e)
+            _blocks(model, wrench, Q, 3, 1, e, data, no_trig)
         else:
-            _blocks(model, wrench, Q[:n], 3, LANES, e[:n])
+            _blocks(model, wrench, Q[:n], 3, LANES, e[:n], data, no_trig)
         for t in range(n):
             for i in range(N):
                 tau[lo + t, i] = _motor(B[i], F[i], K[i], ks[i], q[lo + t, i], dq[lo + t, i],

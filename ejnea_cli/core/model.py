@@ -163,9 +163,11 @@ class Robot:
     source: dict = field(default_factory=dict)  # provenance (file names), not used by algorithms
     limits: "Limits" = None  # what the joints and drives may do (default: no limits)
     model: np.ndarray = field(init=False, repr=False)  # the constants packed for kernels
+    N: int = field(init=False, repr=False)  # the number of joints
 
     def __post_init__(self):
         n = len(self.joint_names)
+        object.__setattr__(self, "N", n)
         if self.F is None:
             object.__setattr__(self, "F", np.zeros(n))
         if self.spring is None:
@@ -180,10 +182,6 @@ class Robot:
         object.__setattr__(self, "joint_names", tuple(self.joint_names))
         object.__setattr__(self, "model", pack(Model(jtype=self.joint_type, **{
             f: getattr(self, f) for f in Model._fields[1:]})))
-
-    @property
-    def N(self) -> int:
-        return len(self.joint_names)
 
     @property
     def prismatic(self) -> np.ndarray:
