@@ -170,3 +170,48 @@ def test_the_pipeline_functions_take_a_robot_and_a_trajectory(lwr):
     from ejnea_cli.core.limits import retime
     with pytest.raises(ValueError, match=r"^margin: must be a number in \[0, 1\), got '0.1'"):
         retime(lwr, traj, "0.1")
+
+
+def test_one_sample_in_any_layout_gives_the_same_numbers(lwr):
+    """A single sample goes the fast way when its arrays are float64 (N,) (any strides),
+    the general way otherwise: both give the same numbers, bit for bit; what is not one
+    sample is refused, a value that is not finite is named."""
+    rng = np.random.default_rng(5)
+    one = [rng.uniform(-1, 1, 7) for _ in range(5)]
+    tau = ej.ejnea(lwr, *one)
+    np.testing.assert_array_equal(tau, ej.ejnea(lwr, *(x[None] for x in one))[0])
+    strided = [np.repeat(x, 2)[::2] for x in one]                    # stride 16
+    reversed_ = [x[::-1].copy()[::-1] for x in one]                  # stride -8
+    readonly = [x.copy() for x in one]
+    for x in readonly:
+        x.setflags(write=False)
+    for layout in (strided, reversed_, readonly, [x.tolist() for x in one]):
+        np.testing.assert_array_equal(ej.ejnea(lwr, *layout), tau)
+    for bad in (np.zeros((7, 1)), np.zeros(8), np.zeros((1, 7))):
+        with pytest.raises(ValueError, match=r"^d3q: expected shape"):
+            ej.ejnea(lwr, one[0], one[1], one[2], bad, one[4])
+    for k, name in enumerate(["q", "dq", "ddq", "d3q", "d4q"]):
+        args = [x.copy() for x in one]
+        args[k][4] = np.nan
+        with pytest.raises(ValueError, match=rf"^{name}: holds a value that is not finite"):
+            ej.ejnea(lwr, *args)
+
+
+def test_a_control_step_in_any_layout_gives_the_same_torque(lwr):
+    rng = np.random.default_rng(6)
+    fl = FeedbackLinearization(lwr, Gains.from_poles(20.0, 7))
+    q, dq, tau_e, dtau_e = (rng.uniform(-1, 1, 7) for _ in range(4))
+    desired = rng.uniform(-1, 1, (5, 7))
+    tau = fl.torque(0.0, q, dq, tau_e, dtau_e, desired)
+    views = [np.repeat(x, 2)[::2] for x in (q, dq, tau_e, dtau_e)]
+    np.testing.assert_array_equal(fl.torque(0.0, *views, np.asfortranarray(desired)), tau)
+    np.testing.assert_array_equal(fl.torque(0.0, q.tolist(), dq, tau_e, dtau_e,
+                                            desired.tolist()), tau)
+    with pytest.raises(ValueError, match=r"^desired: expected shape \(5, 7\)"):
+        fl.torque(0.0, q, dq, tau_e, dtau_e, desired[:4])
+    with pytest.raises(ValueError, match=r"^dtau_e: expected shape \(7,\)"):
+        fl.torque(0.0, q, dq, tau_e, np.zeros((7, 1)), desired)
+    bad = desired.copy()
+    bad[3, 2] = np.inf
+    with pytest.raises(ValueError, match=r"^desired: holds a value that is not finite"):
+        fl.torque(0.0, q, dq, tau_e, dtau_e, bad)

@@ -63,7 +63,6 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit, types
 from numba.core import cgutils
-from numba.core.imputils import impl_ret_borrowed
 from numba.extending import intrinsic
 from numba.np.arrayobj import populate_array
 
@@ -120,7 +119,8 @@ STRETCH = 4 * LANES   # samples that ejnea_kernel takes through the recursion at
 # a function is handed outlives the function's call, so the function can borrow it: use it
 # without counting.  The rule in these kernels: borrow the arguments, at the top of a
 # function; never return or keep what was borrowed, never borrow what the function
-# allocates itself (it would be freed after its last counted use).
+# allocates itself (it would be freed after its last counted use), unless what it
+# returns holds the allocation (`control_kernels.step_data`).
 
 def _borrowed(context, builder, ty, value):
     if isinstance(ty, types.Array):
@@ -147,8 +147,8 @@ def borrow(typingctx, x):
     return x(x), codegen
 
 
-def _shaped(context, builder, a, value, shape, dims, meminfo):
-    """The array struct of a's memory as a C-contiguous array of shape `dims`."""
+def _shaped(context, builder, a, value, shape, dims):
+    """The array struct of a's memory as a borrowed C-contiguous array of shape `dims`."""
     src = context.make_array(a)(context, builder, value)
     dims = [context.cast(builder, d, t, types.intp)
             for d, t in zip(cgutils.unpack_tuple(builder, dims), shape)]
@@ -160,7 +160,7 @@ def _shaped(context, builder, a, value, shape, dims, meminfo):
         step = builder.mul(step, d)
     out = context.make_array(types.Array(a.dtype, len(shape), "C"))(context, builder)
     populate_array(out, data=src.data, shape=dims, strides=strides, itemsize=itemsize,
-                   meminfo=src.meminfo if meminfo else None)
+                   meminfo=None)
     return out._getvalue()
 
 
@@ -170,17 +170,7 @@ def borrow_as(typingctx, a, shape):
     hold): its strides are computed here from the shape, so that they are constants
     where the shape's entries are."""
     def codegen(context, builder, signature, args):
-        return _shaped(context, builder, a, args[0], shape, args[1], False)
-    return types.Array(a.dtype, len(shape), "C")(a, shape), codegen
-
-
-@intrinsic
-def shaped(typingctx, a, shape):
-    """a's memory as a C-contiguous array of the given shape (which a's size must hold),
-    holding a reference to a: `a.reshape(shape)` without the general case's call."""
-    def codegen(context, builder, signature, args):
-        out = _shaped(context, builder, a, args[0], shape, args[1], True)
-        return impl_ret_borrowed(context, builder, signature.return_type, out)
+        return _shaped(context, builder, a, args[0], shape, args[1])
     return types.Array(a.dtype, len(shape), "C")(a, shape), codegen
 
 
