@@ -90,13 +90,14 @@ def fresh_api(T=4001) -> dict:
     return json.loads(p.stdout)
 
 
-def pinocchio_figures(robot, T=4001) -> dict:
+def pinocchio_figures(robot, T=4001, quiet=False) -> dict:
     """Pinocchio's rigid RNEA of the same model: a Python loop, rneaInParallel on every
     core, one call; seconds per sample or call.  Empty when pin is not installed."""
     try:
         import pinocchio as pin
     except ImportError:
-        print("  (pinocchio not installed: pip install pin)")
+        if not quiet:
+            print("  (pinocchio not installed: pip install pin)")
         return {}
     rng = np.random.default_rng(0)
     qs = rng.uniform(-1.5, 1.5, (5, T, robot.N))
@@ -118,22 +119,30 @@ def pinocchio_figures(robot, T=4001) -> dict:
     out["one"] = median_time(lambda: pin.rnea(model, data, *one), 200, 20)
     ref = np.array([pin.rnea(model, data, q[k], v[k], a[k]).copy() for k in range(50)])
     err = np.abs(ej.ejnea2(robot, q[:50], v[:50], a[:50]) - ref).max() / np.abs(ref).max()
-    print(f"  check: tau_e vs pinocchio rnea, max relative difference {err:.1e}")
+    if not quiet:
+        print(f"  check: tau_e vs pinocchio rnea, max relative difference {err:.1e}")
     return out
 
 
-def api_against_pinocchio(robot, T=4001) -> list:
+def api_against_pinocchio(robot, T=4001, rounds=5) -> list:
     """(figure, ejnea, Pinocchio's, ratio, target ratio) rows: the API in a fresh process,
-    Pinocchio in this one, in the same run."""
-    api, pin_ = fresh_api(T), pinocchio_figures(robot, T)
-    best = min(pin_.get("loop", np.inf), pin_.get("parallel", np.inf))
-    rows = [("ejnea, batched T = %d, per sample" % T, api["batched"], best, 0.8),
-            ("ejnea, one sample", api["one"], pin_.get("one", np.nan), 2.5),
-            ("control step (CRBA + LDL^T + EJNEA_2^* + EJNEA_3^* + EJNEA)", api["step"],
-             pin_.get("one", np.nan), 5.0)]
-    if api["numba loaded"]:
+    Pinocchio in this one, in `rounds` alternating rounds (the machine's speed drifts, so
+    each ratio is of two figures measured one after the other); medians over the rounds."""
+    rounds = [(fresh_api(T), pinocchio_figures(robot, T, quiet=k > 0)) for k in range(rounds)]
+    names = [("ejnea, batched T = %d, per sample" % T, "batched", 0.8),
+             ("ejnea, one sample", "one", 2.5),
+             ("control step (CRBA + LDL^T + EJNEA_2^* + EJNEA_3^* + EJNEA)", "step", 5.0)]
+    rows = []
+    for name, key, target in names:
+        api = [a[key] for a, _ in rounds]
+        ref = [min(p.get("loop", np.inf), p.get("parallel", np.inf)) if key == "batched"
+               else p.get("one", np.nan) for _, p in rounds]
+        rows.append((name, statistics.median(api), statistics.median(ref),
+                     statistics.median(a / r for a, r in zip(api, ref)), target))
+    if any(a["numba loaded"] for a, _ in rounds):
         print("  note: the fresh process loaded numba (no ahead-of-time build installed)")
-    return [(name, t, ref, t / ref, target) for name, t, ref, target in rows], pin_
+    pin_ = {k: statistics.median(p[k] for _, p in rounds) for k in rounds[0][1]}
+    return rows, pin_
 
 
 def scaling(rounds=25):
@@ -230,7 +239,7 @@ def main():
           f"{'yes' if AHEAD_OF_TIME else 'no (pip install . builds them)'}")
     robot = ej.load_robot(LWR)
     print("\nThe API in a fresh process (imports only ejnea_cli) against Pinocchio's rnea, "
-          "LWR (N = 7), us:")
+          "LWR (N = 7), us; medians of 5 alternating rounds:")
     rows, pin_ = api_against_pinocchio(robot)
     print(f"  {'':62s} {'ejnea':>8s} {'pin':>8s} {'ratio':>6s} {'target':>7s}")
     for name, t, ref, ratio, target in rows:

@@ -21,7 +21,7 @@ def _bench():
 def test_benchmark_parts_run():
     bench = _bench()
     robot = ejnea_cli.load_robot(LWR)
-    rows, _ = bench.api_against_pinocchio(robot, T=64)
+    rows, _ = bench.api_against_pinocchio(robot, T=64, rounds=1)
     assert all(np.isfinite(t) and t > 0 for _, t, *_ in rows)
     rows = bench.scaling(rounds=1)
     assert [N for N, *_ in rows] == [7, 14, 28, 56, 112]
