@@ -54,7 +54,7 @@ def _signatures():
         "link_acc_jerk_kernel": (ck.link_acc_jerk_kernel, i64(cmodel, c1, c1, c1, c1, c1, c1,
                                                               c1)),
         "fl_torque_kernel": (ck.fl_torque_kernel, i64(cmodel, c1, c2, f1, f1, f1, f1, f2, c1)),
-        "plant_kernel": (ck.plant_kernel, void(cmodel, c1, c1, c1, c1)),
+        "plant_kernel": (ck.plant_kernel, i64(cmodel, c1, c1, c1, c1)),
         "rk4_kernel": (ck.rk4_kernel, i64(i64, cmodel, c1, cmodel, c1, c2, c1, c1, c3, c3, c2,
                                           c3, c3, c2, f64, i64, i64, i64, c2, c2)),
         "format_kernel": (io.format_kernel, void(array(2, types.uint64), array(1, types.uint8),

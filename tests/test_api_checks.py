@@ -138,6 +138,29 @@ def test_finite_inputs_too_large_are_refused_not_answered_with_nan(lwr):
             call()
     with pytest.raises(ValueError, match=r"^tau_e: not finite: the inputs are too large"):
         ej.spring_torque(lwr, np.full(7, 1e306))       # K phi beyond 1.8e308
+    from ejnea_cli.control import plant_derivative
+    z, huge = np.zeros(7), np.full(7, 1e160)
+    fl = FeedbackLinearization(lwr, Gains.from_poles(20.0, 7))
+    for call, result in ((lambda: fl.torque(0.0, z, np.full(7, 1e100), z, z, np.zeros((5, 7))), "tau"),
+                         (lambda: link_acc_jerk(lwr, z, huge, z, z), "ddq"),
+                         (lambda: plant_derivative(lwr, np.r_[z, z, huge, z], z), "dx")):
+        with pytest.raises(ValueError, match=rf"^{result}: not finite: the inputs are too large"):
+            call()
+
+
+def test_finite_inputs_whose_sum_overflows_are_answered(lwr):
+    """The kernel's screen for nan and inf sums its inputs times 0: finite inputs whose sum
+    overflows are still finite inputs, and a finite tau is answered, not refused."""
+    z, q = np.zeros(7), np.full(7, np.finfo(float).max)
+    plus, minus = (ej.ejnea(lwr, q, z, z, z, np.full(7, s * 1e292)) for s in (1.0, -1.0))
+    assert np.all(np.isfinite(plus)) and np.abs(plus).max() > 1e280
+    np.testing.assert_allclose(plus, -minus, rtol=1e-12)      # tau is odd in q'''' here
+
+
+def test_a_masked_array_is_refused_not_read_through_its_mask(lwr):
+    masked = np.ma.masked_array(np.zeros(7), mask=[0, 1, 0, 0, 0, 0, 0])
+    with pytest.raises(ValueError, match=r"^q: a masked array, whose mask would be ignored"):
+        ej.ejnea(lwr, masked, *np.zeros((4, 7)))
 
 
 def test_run_checks_its_arguments(lwr):

@@ -2,7 +2,7 @@
 package was installed with it (the extension `ejnea_cli._aot`, which loads in about a
 millisecond and needs no numba), else from numba's just-in-time build of `kernels`
 (cached on disk).  Both builds release the GIL.  See `ejnea_cli.aot`."""
-BUILD = 4   # the kernels' signatures; an ahead-of-time build of another is ignored
+BUILD = 5   # the kernels' signatures; an ahead-of-time build of another is ignored
 
 try:
     from .. import _aot

@@ -29,7 +29,7 @@ from functools import partial
 
 from .compiled import (crba_kernel, fl_torque_kernel, ldl_kernel, ldl_solve_kernel,
                        link_acc_jerk_kernel, plant_kernel, rk4_kernel)
-from .engine import (_F64, _real, ejnea, finite, motor_side, ready, series, spring_torque,
+from .engine import (_F64, OVERFLOW, _real, ejnea, finite, motor_side, ready, series, spring_torque,
                      tau_e_derivatives, tip_wrench_in_last_joint)
 from .model import Robot
 from .trajectory import Trajectory
@@ -142,9 +142,11 @@ def _one_sample(robot: Robot, names, values):
     return out
 
 
-def _not_finite(names, k):
-    """The error for the kernel's answer k: -1 (all finite), else the index of the input
-    that holds a nan or an inf."""
+def _not_finite(names, k, result):
+    """The error for the kernel's answer k: -1 (all finite), the index of the input that
+    holds a nan or an inf, or len(names): the result is not finite (inputs too large)."""
+    if k == len(names):
+        raise ValueError(OVERFLOW.format(result))
     if k >= 0:
         raise ValueError(f"{names[k]}: holds a value that is not finite (nan or inf)")
 
@@ -158,7 +160,7 @@ def link_acc_jerk(robot: Robot, q, dq, tau_e, dtau_e, tip_wrench=None):
     q, dq, tau_e, dtau_e = _one_sample(robot, MEASURED, (q, dq, tau_e, dtau_e))
     ddq, d3q = np.empty_like(q), np.empty_like(q)
     _not_finite(MEASURED, link_acc_jerk_kernel(robot.model, tip_wrench_in_last_joint(
-        robot, tip_wrench), q, dq, tau_e, dtau_e, ddq, d3q))
+        robot, tip_wrench), q, dq, tau_e, dtau_e, ddq, d3q), "ddq")
     return ddq, d3q
 
 
@@ -191,7 +193,7 @@ class FeedbackLinearization:
         k = fl_torque_kernel(self._model, self.wrench, self._gains, q, dq, tau_e, dtau_e,
                              desired, tau)
         if k >= 0:
-            _not_finite(MEASURED + ("desired",), k)
+            _not_finite(MEASURED + ("desired",), k, "tau")
         return tau
 
     def _desired(self, t, desired) -> np.ndarray:
@@ -215,8 +217,8 @@ def plant_derivative(robot: Robot, x, tau, tip_wrench=None) -> np.ndarray:
     (tau,) = _one_sample(robot, ("tau",), (tau,))
     finite("tau", tau)
     dx = np.empty(4 * N)
-    plant_kernel(robot.model, tip_wrench_in_last_joint(robot, tip_wrench),
-                 np.ascontiguousarray(x), tau, dx)
+    _not_finite((), plant_kernel(robot.model, tip_wrench_in_last_joint(robot, tip_wrench),
+                                 np.ascontiguousarray(x), tau, dx), "dx")
     return dx
 
 

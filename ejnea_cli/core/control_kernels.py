@@ -252,13 +252,15 @@ def _first_not_finite(arrays):
 
 @njit(cache=True, nogil=True)
 def link_acc_jerk_kernel(packed, wrench, q, dq, tau_e, dtau_e, ddq, d3q):
-    """(14)-(15): the link acceleration and jerk, see `_link_acc_jerk`.  Returns -1, or
-    the index of the first of q, dq, tau_e, dtau_e that is not finite (then nothing is
-    computed)."""
+    """(14)-(15): the link acceleration and jerk, see `_link_acc_jerk`.  Returns -1, the
+    index of the first of q, dq, tau_e, dtau_e that is not finite (then nothing is
+    computed), or 4 when the result is not (finite inputs too large)."""
     bad = _first_not_finite((q, dq, tau_e, dtau_e))
     if bad < 0:
         _link_acc_jerk(unpack(packed), wrench, q, dq, tau_e, dtau_e, ddq, d3q,
                        step_data(q.shape[0]))
+        if _first_not_finite((ddq, d3q)) >= 0:
+            return 4
     return bad
 
 
@@ -288,14 +290,17 @@ def _link_acc_jerk(model, wrench, q, dq, tau_e, dtau_e, ddq, d3q, data):
 
 @njit(cache=True, nogil=True)
 def fl_torque_kernel(packed, wrench, gains, q, dq, tau_e, dtau_e, qd, tau):
-    """The feedback-linearizing torque, see `_fl_torque`.  Returns -1, or the index of the
-    first of q, dq, tau_e, dtau_e, qd that is not finite (then nothing is computed)."""
+    """The feedback-linearizing torque, see `_fl_torque`.  Returns -1, the index of the
+    first of q, dq, tau_e, dtau_e, qd that is not finite (then nothing is computed), or 5
+    when tau is not (finite inputs too large)."""
     bad = _first_not_finite((q, dq, tau_e, dtau_e))
     if bad < 0:
         if not _finite(qd):
             return 4
         _fl_torque(unpack(packed), wrench, gains, q, dq, tau_e, dtau_e, qd, tau,
                    step_data(q.shape[0]))
+        if _first_not_finite((tau,)) >= 0:
+            return 5
     return bad
 
 
@@ -322,8 +327,10 @@ def _fl_torque(model, wrench, gains, q, dq, tau_e, dtau_e, qd, tau, data):
 
 @njit(cache=True, nogil=True)
 def plant_kernel(packed, wrench, x, tau, dx):
-    """(4a)-(4b), see `_plant`."""
+    """(4a)-(4b), see `_plant`.  Returns -1, or 0 when dx is not finite (finite inputs too
+    large)."""
     _plant(unpack(packed), wrench, x, tau, dx, step_data(tau.shape[0]))
+    return _first_not_finite((dx,))
 
 
 @njit(cache=True)

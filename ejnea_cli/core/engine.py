@@ -8,6 +8,7 @@ input raises ValueError naming the argument and the shape expected.
 """
 from __future__ import annotations
 
+import sys
 from functools import partial
 
 import numpy as np
@@ -28,6 +29,9 @@ _F64 = np.dtype(np.float64)
 
 def _real(name, x) -> np.ndarray:
     """x as a float64 array: real numbers (or booleans, integers) only."""
+    if "numpy.ma" in sys.modules and isinstance(x, sys.modules["numpy.ma"].MaskedArray):
+        raise ValueError(f"{name}: a masked array, whose mask would be ignored: pass "
+                         "its .filled() values")
     a = x if type(x) is np.ndarray else np.asarray(x)
     if a.dtype is not _F64 and a.dtype != _F64:
         if a.dtype.kind not in "biuf":

@@ -179,7 +179,6 @@ class Data(NamedTuple):
     (`recursion_data`), which the caller allocates and `_blocks` borrows."""
     S: np.ndarray      # (N+1, SEQUENCES, K, 3, lanes) the bodies' sequences, body 0 the base
     TD: np.ndarray     # (N, 2, K+2, lanes) theta, d of each joint and their derivatives
-    CS: np.ndarray     # (N, 2, K, lanes) cos, sin theta of each joint and their derivatives
 
 
 # The work array of a block, S[body, sequence] = one derivative sequence (K, 3, lanes) of
@@ -190,7 +189,10 @@ FM, NM = 3, 4         # m a_c (27)-(29) and I al + w x (I w) (30)-(32)
 R = 5                 # r_i, this body's origin in its parent (it moves if prismatic)
 FW, NW = 6, 7         # force and moment on this body from its parent (33)-(38)
 T1, T2 = 8, 9         # scratch
-SEQUENCES = 10
+CS = 10               # cos, sin theta of the joint that moves this body, and their
+                      # derivatives: components 0 and 1 (in the array, so that the
+                      # compiler sees that the rotations' inputs and outputs do not overlap)
+SEQUENCES = 11
 # Each step takes the views it needs by these names, once per body.  The array's shape
 # is a compile-time constant apart from N, so the distance between any two sequences a
 # helper touches is a constant: the compiler then knows they do not overlap and
@@ -274,8 +276,8 @@ def _rz(c, s, y0, y1):
 
 @njit(cache=True, inline="always")
 def _to_child(R, cs, x, out, K, L):
-    """out = E x, E = Rz(theta)^T R^T; cs (2, K, lanes): cos theta, sin theta and their
-    derivatives."""
+    """out = E x, E = Rz(theta)^T R^T; cs (K, 3, lanes): cos theta, sin theta and their
+    derivatives in components 0 and 1."""
     R = _entries(R)
     for l in range(L):
         for k in range(K):
@@ -283,7 +285,7 @@ def _to_child(R, cs, x, out, K, L):
             for m in range(k + 1):                    # (Rz^T)^(k-m) (R^T x)^(m)
                 y0, y1, _y2 = _tree_t(R, x[m, 0, l], x[m, 1, l], x[m, 2, l])
                 b = _BINOM[k, m]
-                z0, z1 = _rz_t(cs[0, k - m, l], cs[1, k - m, l], y0, y1)
+                z0, z1 = _rz_t(cs[k - m, 0, l], cs[k - m, 1, l], y0, y1)
                 o0 += b * z0
                 o1 += b * z1
             out[k, 0, l] = o0
@@ -300,7 +302,7 @@ def _to_parent(R, cs, x, out, K, L):
             y0 = y1 = 0.0
             for j in range(k + 1):                    # (Rz x)^(k) by Leibniz
                 b = _BINOM[k, j]
-                z0, z1 = _rz(cs[0, j, l], cs[1, j, l], x[k - j, 0, l], x[k - j, 1, l])
+                z0, z1 = _rz(cs[j, 0, l], cs[j, 1, l], x[k - j, 0, l], x[k - j, 1, l])
                 y0 += b * z0
                 y1 += b * z1
             out[k, 0, l], out[k, 1, l], out[k, 2, l] = _tree(R, y0, y1, x[k, 2, l])
@@ -411,43 +413,44 @@ def _zero(out, K, L):
 @njit(cache=True, inline="always")
 def _joint_motion(prismatic, Q, lo, i, qd, cs, K, L, trig):
     """theta^(k) (revolute) or d^(k) (prismatic) of joint i into qd (2, K+2, lanes), the
-    other zero; cos theta, sin theta and their derivatives into cs (2, K, lanes), cos and
-    sin theta themselves from trig[i] when the caller has them (see `_blocks`)."""
+    other zero; cos theta, sin theta and their derivatives into components 0 and 1 of cs
+    (K, 3, lanes), cos and sin theta themselves from trig[i] when the caller has them
+    (see `_blocks`)."""
     for l in range(L):
         for m in range(2):
             for k in range(K + 2):
                 qd[m, k, l] = 0.0
-            for k in range(K):
-                cs[m, k, l] = 0.0
+        for k in range(K):
+            for e in range(3):
+                cs[k, e, l] = 0.0
     q = qd[1] if prismatic else qd[0]
     for k in range(K + 2):
         for l in range(L):
             q[k, l] = Q[lo + l, i, k]
-    th, c, s = qd[0], cs[0], cs[1]
+    th = qd[0]
     if trig.shape[0] > 0:
-        c[0, 0], s[0, 0] = trig[i, 0], trig[i, 1]
+        cs[0, 0, 0], cs[0, 1, 0] = trig[i, 0], trig[i, 1]
     else:
         for l in range(L):
-            c[0, l], s[0, l] = np.cos(th[0, l]), np.sin(th[0, l])
+            cs[0, 0, l], cs[0, 1, l] = np.cos(th[0, l]), np.sin(th[0, l])
     for k in range(K - 1):                          # c' = -s theta', s' = c theta'
         for j in range(k + 1):
             b = _BINOM[k, j]
             for l in range(L):
-                c[k + 1, l] -= b * th[k - j + 1, l] * s[j, l]
-                s[k + 1, l] += b * th[k - j + 1, l] * c[j, l]
+                cs[k + 1, 0, l] -= b * th[k - j + 1, l] * cs[j, 1, l]
+                cs[k + 1, 1, l] += b * th[k - j + 1, l] * cs[j, 0, l]
 
 
 @njit(cache=True)
 def recursion_data(N, K, lanes) -> Data:
     """The work arrays of `_blocks` for N bodies, K orders, `lanes` samples a block."""
-    return Data(np.empty((N + 1, SEQUENCES, K, 3, lanes)), np.empty((N, 2, K + 2, lanes)),
-                np.empty((N, 2, K, lanes)))
+    return Data(np.empty((N + 1, SEQUENCES, K, 3, lanes)), np.empty((N, 2, K + 2, lanes)))
 
 
 @njit(cache=True, inline="always")
 def data_words(N, K, lanes):
     """The float64 words of `recursion_data(N, K, lanes)`."""
-    return ((N + 1) * SEQUENCES * K * 3 + N * 2 * (K + 2) + N * 2 * K) * lanes
+    return ((N + 1) * SEQUENCES * K * 3 + N * 2 * (K + 2)) * lanes
 
 
 @njit(cache=True, inline="always")
@@ -467,8 +470,7 @@ def cut_data(work, o, N, K, lanes):
     """`recursion_data(N, K, lanes)` cut from `work` (see `cut`)."""
     S, o = cut(work, o, (N + 1, SEQUENCES, K, 3, lanes))
     TD, o = cut(work, o, (N, 2, K + 2, lanes))
-    CS, o = cut(work, o, (N, 2, K, lanes))
-    return Data(S, TD, CS), o
+    return Data(S, TD), o
 
 
 @njit(cache=True)
@@ -493,7 +495,6 @@ def _blocks(model, wrench, Q, K, lanes, out, data, trig):
     mass, com, inertia = model.mass, model.com, model.inertia
     S = borrow_as(data.S, (N + 1, SEQUENCES, K, 3, lanes))  # the bodies' sequences, 0 the base
     TD = borrow_as(data.TD, (N, 2, K + 2, lanes))           # theta, d of each joint
-    CS = borrow_as(data.CS, (N, 2, K, lanes))               # cos, sin theta of each joint
     f_tip, n_tip = wrench[:3], wrench[3:]
     for lo in range(0, T, lanes):
         L = 1 if lanes == 1 else min(lanes, T - lo)      # one lane: a constant, no loops
@@ -501,10 +502,10 @@ def _blocks(model, wrench, Q, K, lanes, out, data, trig):
         _zero(S[0, AL], K, L)
         _constant(S[0, A], model.gravity, K, L, -1.0)                    # a_0 = -g
         for i in range(N):
-            _joint_motion(jtype[i] == PRISMATIC, Q, lo, i, TD[i], CS[i], K, L, trig)
+            _joint_motion(jtype[i] == PRISMATIC, Q, lo, i, TD[i], S[i + 1, CS], K, L, trig)
         # ---- the forward step, base to tip: body i+1 (joint i) from body i ----------------
         for i in range(N):
-            th, d, cs = TD[i, 0], TD[i, 1], CS[i]
+            th, d, cs = TD[i, 0], TD[i, 1], S[i + 1, CS]
             w_p, al_p, a_p = S[i, W], S[i, AL], S[i, A]                 # the parent
             w, al, a, r = S[i + 1, W], S[i + 1, AL], S[i + 1, A], S[i + 1, R]
             f_m, n_m, t1, t2 = S[i + 1, FM], S[i + 1, NM], S[i + 1, T1], S[i + 1, T2]
@@ -543,7 +544,7 @@ def _blocks(model, wrench, Q, K, lanes, out, data, trig):
                 _constant(f, f_tip, K, L, 1.0)
                 _constant(n, n_tip, K, L, 1.0)
             else:
-                cs = CS[i + 1]
+                cs = S[i + 2, CS]
                 _to_parent(R_tree[i + 1], cs, S[i + 2, FW], f, K, L)        # E^T f_{i+1}
                 _to_parent(R_tree[i + 1], cs, S[i + 2, NW], n, K, L)        # E^T n_{i+1}
                 if jtype[i + 1] == PRISMATIC:                   # + r_{i+1} x E^T f_{i+1}
@@ -723,6 +724,7 @@ def _ejnea(model, wrench, q, dq, ddq, d3q, d4q, tau, work):
             for k, x in enumerate((q, dq, ddq, d3q, d4q)):
                 if not _finite(x):
                     return k
+            probe = 0.0                   # finite: only their sum overflowed
         if T == 1:
             _blocks(model, wrench, Q, 3, 1, e, data, no_trig)
         else:
