@@ -172,12 +172,19 @@ def scaling(rounds=25):
 
 
 def command_times():
+    """Wall times of whole commands, with their modules' bytecode cached as an installed
+    package has it (`pip install` compiles it; PYTHONDONTWRITEBYTECODE, if this shell
+    sets it, would have every run compile the sources again)."""
     exe = Path(sys.executable).with_name("ejnea")
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+
+    def run(cmd):
+        subprocess.run(cmd, check=True, capture_output=True, env=env)
+
     with tempfile.TemporaryDirectory() as d:
         ff = [str(exe), "feedforward", str(LWR), str(LWR_TRAJ), "-o", str(Path(d) / "o.csv")]
-        t_ff = median_time(lambda: subprocess.run(ff, check=True, capture_output=True), 7)
-    t_help = median_time(lambda: subprocess.run([str(exe), "--help"], check=True,
-                                                capture_output=True), 7)
+        t_ff = median_time(lambda: run(ff), 7)
+    t_help = median_time(lambda: run([str(exe), "--help"]), 7)
     return {"ejnea feedforward (bundled LWR, wall)": t_ff, "ejnea --help (wall)": t_help}
 
 
