@@ -479,14 +479,11 @@ def _blocks(model, wrench, Q, K, lanes, out, data, trig):
     its derivatives) into out (T, N, K), in blocks of `lanes` samples, working in `data`
     (`recursion_data(N, K, lanes)`).  trig: cos and sin theta of every joint (N, 2) when
     the caller has them for its one sample (`control_kernels._trig`), else (0, 2).  K and
-    lanes are compile-time constants (numba
-    compiles one version of each), and the work arrays are taken in shapes made of them,
-    so they have constant strides.
+    lanes are compile-time constants (numba compiles one version of each), and the work
+    arrays are taken in shapes made of them, so they have constant strides.
 
     One loop over the bodies is the forward step (17)-(32), one the backward step
-    (33)-(41).  They are written here, in one function, over views of the work array
-    taken by name (a step of its own would take them again, and the compiler does not
-    remove the reference counting of so many views: it costs more than the arithmetic)."""
+    (33)-(41), over borrowed views of the work array taken by name (see `borrow`)."""
     model, wrench, Q, out, trig = borrow((model, wrench, Q, out, trig))
     T, N = Q.shape[0], Q.shape[1]
     if data.S.size != (N + 1) * SEQUENCES * K * 3 * lanes:
