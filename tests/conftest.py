@@ -82,3 +82,34 @@ def smooth_path(rng, N):
 @pytest.fixture
 def rng():
     return np.random.default_rng(20151001)
+
+
+def readme_section(title) -> str:
+    """The README's section `## title`, up to the next one."""
+    text = (ROOT / "README.md").read_text()
+    start = text.index(f"\n## {title}\n")
+    end = text.find("\n## ", start + 1)
+    return text[start:end if end >= 0 else None]
+
+
+def readme_shell(tmp_path):
+    """A copy of the bundled specs in tmp_path, and a function that runs a README block
+    there: bash (`-euo pipefail`, `ejnea` and `python` being this interpreter, the
+    package run as `python -m ejnea_cli`) or Python.  Returns the CompletedProcess."""
+    import shutil
+    import subprocess
+    shutil.copytree(ROOT / "robots", tmp_path / "robots")
+    shutil.copytree(ROOT / "trajectories", tmp_path / "trajectories")
+    bindir = tmp_path / ".bin"
+    bindir.mkdir()
+    (bindir / "ejnea").write_text(f'#!/bin/sh\nexec "{sys.executable}" -m ejnea_cli "$@"\n')
+    (bindir / "ejnea").chmod(0o755)
+    (bindir / "python").symlink_to(sys.executable)
+    env = {**os.environ, "PATH": f"{bindir}{os.pathsep}{os.environ['PATH']}"}
+
+    def run(code, lang="bash"):
+        cmd = ["bash", "-euo", "pipefail", "-c", code] if lang == "bash" else \
+            [sys.executable, "-c", code]
+        return subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True,
+                              timeout=300)
+    return run

@@ -6,6 +6,7 @@ itself: every limit holds at the answer, one does not 1 % faster)."""
 from __future__ import annotations
 
 import csv
+import re
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
@@ -22,7 +23,7 @@ from ejnea_cli.core.engine import motor_side
 from ejnea_cli.core.limits import LimitCheck
 from ejnea_cli.core.trajectory import Trajectory
 
-from conftest import LWR, LWR_TRAJ, PLANAR, PLANAR_TRAJ, ROOT
+from conftest import LWR, LWR_TRAJ, PLANAR, PLANAR_TRAJ, ROOT, readme_section, readme_shell
 
 PANDA = ROOT / "robots" / "panda_elastic.yaml"
 LWR_URDF_SPEC = ROOT / "robots" / "kuka_lwr_urdf.yaml"
@@ -472,24 +473,11 @@ def test_installed_ejnea_refuses_bad_limits_and_impossible_retimes_in_one_line(t
 def test_readme_limits_section_runs_as_written(tmp_path):
     """The Limits section's commands, in a copy of the repository's specs (`ejnea` run as
     `python -m ejnea_cli`), print the lines the section shows."""
-    import os
-    import re
-    import shutil
-    text = (ROOT / "README.md").read_text()
-    start = text.index("\n## Limits: can the motors do it?\n")
-    section = text[start:text.index("\n## ", start + 1)]
+    section = readme_section("Limits: can the motors do it?")
     (code,) = re.findall(r"```bash\n(.*?)```", section, re.S)
     shown = re.findall(r"^    (wrote .*)$", section, re.M)
     assert len(shown) == 2
-    shutil.copytree(ROOT / "robots", tmp_path / "robots")
-    shutil.copytree(ROOT / "trajectories", tmp_path / "trajectories")
-    bindir = tmp_path / ".bin"
-    bindir.mkdir()
-    (bindir / "ejnea").write_text(f'#!/bin/sh\nexec "{sys.executable}" -m ejnea_cli "$@"\n')
-    (bindir / "ejnea").chmod(0o755)
-    env = {**os.environ, "PATH": f"{bindir}{os.pathsep}{os.environ['PATH']}"}
-    r = subprocess.run(["bash", "-euo", "pipefail", "-c", code], cwd=tmp_path, env=env,
-                       capture_output=True, text=True, timeout=300)
+    r = readme_shell(tmp_path)(code)
     assert r.returncode == 0, r.stdout + r.stderr
     printed = r.stdout.splitlines()
     for line in shown:

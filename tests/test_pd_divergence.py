@@ -3,6 +3,7 @@ the fastest elastic mode against the plant's linearisation, and the command line
 warnings and progress (issue 17)."""
 import os
 import pty
+import re
 import subprocess
 import sys
 
@@ -20,7 +21,8 @@ from ejnea_cli.core.engine import rigid_torque
 from ejnea_cli.core.nominal import feedforward
 from ejnea_cli.io.reading import read_result
 
-from conftest import LWR, LWR_TRAJ, PLANAR, PLANAR_TRAJ, random_robot
+from conftest import (LWR, LWR_TRAJ, PLANAR, PLANAR_TRAJ, random_robot, readme_section,
+                      readme_shell)
 
 DEG = np.pi / 180
 
@@ -299,26 +301,12 @@ def test_readme_control_section_runs_as_written(tmp_path):
     """Every bash block of the README's Control section, in a copy of the bundled specs
     (`ejnea` run as `python -m ejnea_cli`): each succeeds, and prints the lines that its
     comments quote."""
-    import re
-    import shutil
-
-    from conftest import ROOT
-    text = (ROOT / "README.md").read_text()
-    start = text.index("\n## Control: `ejnea track` and `ejnea simulate`\n")
-    section = text[start:text.find("\n## ", start + 1)]
+    section = readme_section("Control: `ejnea track` and `ejnea simulate`")
     blocks = re.findall(r"```bash\n(.*?)```", section, re.S)
     assert len(blocks) == 2
-    shutil.copytree(ROOT / "robots", tmp_path / "robots")
-    shutil.copytree(ROOT / "trajectories", tmp_path / "trajectories")
-    bindir = tmp_path / ".bin"
-    bindir.mkdir()
-    (bindir / "ejnea").write_text(f'#!/bin/sh\nexec "{sys.executable}" -m ejnea_cli "$@"\n')
-    (bindir / "ejnea").chmod(0o755)
-    (bindir / "python").symlink_to(sys.executable)
-    env = {**os.environ, "PATH": f"{bindir}{os.pathsep}{os.environ['PATH']}"}
+    run = readme_shell(tmp_path)
     for code in blocks:
-        r = subprocess.run(["bash", "-euo", "pipefail", "-c", code], cwd=tmp_path, env=env,
-                           capture_output=True, text=True, timeout=300)
+        r = run(code)
         assert r.returncode == 0, f"{code}\n{r.stdout}\n{r.stderr}"
         quoted = [line[2:] for line in code.splitlines() if line.startswith("# ")]
         printed = (r.stdout + r.stderr).splitlines()

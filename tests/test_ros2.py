@@ -8,8 +8,6 @@ import json
 import os
 import re
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +16,7 @@ import yaml
 from click.testing import CliRunner
 
 import ejnea_cli
-from conftest import LWR, LWR_TRAJ, PLANAR, PLANAR_TRAJ, ROOT
+from conftest import LWR, LWR_TRAJ, PLANAR, PLANAR_TRAJ, ROOT, readme_section, readme_shell
 from ejnea_cli.app.cli import main
 from ejnea_cli.core.nominal import feedforward_chunks
 from ejnea_cli.core.registry import FEEDFORWARD
@@ -452,13 +450,6 @@ def test_bad_batch_profiles_are_one_line(tmp_path, manifest, args, code, message
 
 # ---- the README ------------------------------------------------------------------------
 
-def readme_section(title):
-    text = (ROOT / "README.md").read_text()
-    start = text.index(f"\n## {title}\n")
-    end = text.find("\n## ", start + 1)
-    return text[start:end if end >= 0 else None]
-
-
 def test_readme_ros2_section_runs_as_written(tmp_path):
     """Every code block of the README's ROS 2 section, in order, in a copy of the
     repository's specs: the shell commands (`ejnea` run as `python -m ejnea_cli`, as the
@@ -466,17 +457,7 @@ def test_readme_ros2_section_runs_as_written(tmp_path):
     section = readme_section("ROS 2")
     blocks = re.findall(r"```(\w+)\n(.*?)```", section, re.S)
     assert [lang for lang, _ in blocks].count("python") >= 1 and blocks[0][0] == "bash"
-    shutil.copytree(ROOT / "robots", tmp_path / "robots")
-    shutil.copytree(ROOT / "trajectories", tmp_path / "trajectories")
-    bindir = tmp_path / ".bin"
-    bindir.mkdir()
-    shim = bindir / "ejnea"
-    shim.write_text(f'#!/bin/sh\nexec "{sys.executable}" -m ejnea_cli "$@"\n')
-    shim.chmod(0o755)
-    env = {**os.environ, "PATH": f"{bindir}{os.pathsep}{os.environ['PATH']}"}
+    run = readme_shell(tmp_path)
     for lang, code in blocks:
-        cmd = ["bash", "-euo", "pipefail", "-c", code] if lang == "bash" else \
-            [sys.executable, "-c", code]
-        r = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True,
-                           timeout=300)
+        r = run(code, lang)
         assert r.returncode == 0, f"{lang} block failed:\n{code}\n{r.stdout}\n{r.stderr}"

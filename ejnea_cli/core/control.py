@@ -179,18 +179,17 @@ class FeedbackLinearization:
                                  f"got {gains.array.shape[1]}") from None
         self.robot, self.gains = robot, gains
         self.wrench, self._gains = tip_wrench_in_last_joint(robot, tip_wrench), gains.array
-        self._N, self._model, self._desired_shape = robot.N, robot.model, (5, robot.N)
+        self._desired_shape = (5, robot.N)
 
     def torque(self, t, q, dq, tau_e, dtau_e, desired) -> np.ndarray:
         """Motor torque (N,) from one measurement.  `desired` is a Trajectory (evaluated at
         t, in SI) or a (5, N) array of q_d, q_d', q_d'', q_d''', q_d'''' at t."""
-        N = self._N
-        if not (ready(N, (q, dq, tau_e, dtau_e)) and type(desired) is np.ndarray
+        if not (ready(self.robot.N, (q, dq, tau_e, dtau_e)) and type(desired) is np.ndarray
                 and desired.dtype is _F64 and desired.shape == self._desired_shape):
             desired = self._desired(t, desired)                  # convert or refuse
             q, dq, tau_e, dtau_e = _one_sample(self.robot, MEASURED, (q, dq, tau_e, dtau_e))
-        tau = np.empty(N)
-        k = fl_torque_kernel(self._model, self.wrench, self._gains, q, dq, tau_e, dtau_e,
+        tau = np.empty(self.robot.N)
+        k = fl_torque_kernel(self.robot.model, self.wrench, self._gains, q, dq, tau_e, dtau_e,
                              desired, tau)
         if k >= 0:
             _not_finite(MEASURED + ("desired",), k, "tau")
@@ -217,8 +216,9 @@ def plant_derivative(robot: Robot, x, tau, tip_wrench=None) -> np.ndarray:
     (tau,) = _one_sample(robot, ("tau",), (tau,))
     finite("tau", tau)
     dx = np.empty(4 * N)
-    _not_finite((), plant_kernel(robot.model, tip_wrench_in_last_joint(robot, tip_wrench),
-                                 np.ascontiguousarray(x), tau, dx), "dx")
+    if plant_kernel(robot.model, tip_wrench_in_last_joint(robot, tip_wrench),
+                    np.ascontiguousarray(x), tau, dx) >= 0:
+        raise ValueError(OVERFLOW.format("dx"))
     return dx
 
 

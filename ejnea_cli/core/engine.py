@@ -198,8 +198,8 @@ def ejnea(robot: Robot, q, dq, ddq, d3q, d4q, tip_wrench=None) -> np.ndarray:
     motion = (q, dq, ddq, d3q, d4q)
     if ready(robot.N, motion):                   # one sample, as the kernel takes it
         tau = np.empty(robot.N)
-        k = ejnea_sample_kernel(robot.model, _NO_WRENCH if tip_wrench is None else
-                                tip_wrench_in_last_joint(robot, tip_wrench), *motion, tau)
+        k = ejnea_sample_kernel(robot.model, tip_wrench_in_last_joint(robot, tip_wrench),
+                                *motion, tau)
         if k >= 0:
             _answer(k, motion)
         return tau
