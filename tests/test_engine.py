@@ -5,14 +5,16 @@
 - tau_e' and tau_e'' against finite differences of the engine's own order-0 path (the
   rigid RNEA) along smooth motions;
 - the inertia matrix built from RNEA columns is symmetric positive definite;
-- K -> infinity recovers the rigid torque (seed 2).
+- K -> infinity recovers the rigid torque (seed 2);
+- the recursion's cos and sin against libm's.
 """
 import numpy as np
 import pytest
+from numba import njit
 
 from ejnea_cli.core.engine import (ejnea, ejnea2, ejnea3, elastic_torques, motor_layer, rigid_torque,
                               tau_e_derivatives)
-from ejnea_cli.core.kernels import LANES, STRETCH
+from ejnea_cli.core.kernels import LANES, REDUCED, STRETCH, _cos_sin_lanes, cos_sin
 from ejnea_cli.core.model import PRISMATIC, rot_x, rot_z
 
 from conftest import random_motion, random_robot, smooth_path
@@ -193,3 +195,33 @@ def test_tau_d_in_one_call_equals_the_two_stage_path(rng, T):
     two_stage = motor_layer(robot, *qs[:3], *elastic_torques(robot, *qs, tip_wrench=wrench))[3]
     np.testing.assert_allclose(ejnea(robot, *qs, tip_wrench=wrench), two_stage, rtol=0,
                                atol=1e-13 * np.abs(two_stage).max())
+
+
+@njit
+def _cos_sin_both(x, c, s, c1, s1):
+    _cos_sin_lanes(x, c, s, x.shape[0])
+    for l in range(x.shape[0]):
+        c1[l], s1[l] = cos_sin(x[l])
+
+
+def test_cos_sin_of_the_recursion_is_within_2_ulp_of_libm(rng):
+    """The recursion's own cos and sin (fdlibm's, vectorisable) against numpy's (libm's),
+    over joint ranges, long reductions, near the zeros, and beyond the reduction's range
+    (libm's own) and non-finite angles (nan)."""
+    zeros = np.arange(-70000, 70000) * (np.pi / 2)
+    x = np.concatenate([rng.uniform(-4, 4, 200000), rng.uniform(-REDUCED, REDUCED, 200000),
+                        rng.uniform(-1e-6, 1e-6, 1000), zeros, np.nextafter(zeros, np.inf),
+                        [0.0, -0.0, 5e-324, REDUCED, -REDUCED, np.nextafter(REDUCED, 1e6),
+                         3e5, -1e22, 1e300, np.inf, -np.inf, np.nan]])
+    c, s, c1, s1 = (np.empty_like(x) for _ in range(4))
+    _cos_sin_both(x, c, s, c1, s1)
+    assert np.array_equal(c, c1, equal_nan=True) and np.array_equal(s, s1, equal_nan=True)
+    with np.errstate(invalid="ignore"):
+        libm_c, libm_s = np.cos(x), np.sin(x)
+    for mine, libm in ((c, libm_c), (s, libm_s)):
+        assert np.array_equal(np.isnan(mine), np.isnan(libm))
+        ok = ~np.isnan(libm)
+        ulp = np.spacing(np.maximum(np.abs(libm[ok]), np.finfo(float).tiny))
+        assert (np.abs(mine[ok] - libm[ok]) <= 2 * ulp).all()
+    beyond = ~(np.abs(x) <= REDUCED)
+    assert np.array_equal(c[beyond], libm_c[beyond], equal_nan=True)

@@ -64,8 +64,9 @@ def ready(N, arrays) -> bool:
     """Whether every array is already one sample as the single-sample kernels take it: a
     float64 (N,) array, of any strides.  The controller's case, checked in ~0.1 us an
     array; anything else goes the general way (`series`), which converts or refuses it."""
+    shape = (N,)
     for a in arrays:
-        if type(a) is not np.ndarray or a.dtype is not _F64 or a.ndim != 1 or a.size != N:
+        if type(a) is not np.ndarray or a.dtype is not _F64 or a.shape != shape:
             return False
     return True
 
@@ -195,14 +196,18 @@ def motor_layer(robot: Robot, q, dq, ddq, tau_e, dtau_e, ddtau_e):
 
 def ejnea(robot: Robot, q, dq, ddq, d3q, d4q, tip_wrench=None) -> np.ndarray:
     """tau_d = EJNEA(q_d, q_d', q_d'', q_d''', q_d'''') (44), shaped like q."""
-    motion = (q, dq, ddq, d3q, d4q)
-    if ready(robot.N, motion):                   # one sample, as the kernel takes it
-        tau = np.empty(robot.N)
+    N = robot.N
+    if (np.ndarray is type(q) is type(dq) is type(ddq) is type(d3q) is type(d4q)
+            and _F64 is q.dtype is dq.dtype is ddq.dtype is d3q.dtype is d4q.dtype
+            and (N,) == q.shape == dq.shape == ddq.shape == d3q.shape == d4q.shape):
+        # `ready`, unrolled: one sample as the kernel takes it, the API's hottest path
+        tau = np.empty(N)
         k = ejnea_sample_kernel(robot.model, tip_wrench_in_last_joint(robot, tip_wrench),
-                                *motion, tau)
+                                q, dq, ddq, d3q, d4q, tau)
         if k >= 0:
-            _answer(k, motion)
+            _answer(k, (q, dq, ddq, d3q, d4q))
         return tau
+    motion = (q, dq, ddq, d3q, d4q)
     qs, single = series(robot, MOTION, motion)
     wrench = tip_wrench_in_last_joint(robot, tip_wrench)
     T = qs[0].shape[0]

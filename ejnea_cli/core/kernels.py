@@ -174,6 +174,34 @@ def borrow_as(typingctx, a, shape):
     return types.Array(a.dtype, len(shape), "C")(a, shape), codegen
 
 
+STACK_WORDS = 8192    # work arrays up to 64 KB go on the kernel's stack (`work_array`)
+
+
+@intrinsic
+def _on_stack(typingctx, words):
+    """An uninitialised float64 array of `words` on the calling function's stack, borrowed
+    (see the rule above): it lives until that function returns.  Only in a kernel's own
+    body (a function that is not called in a loop), and for words <= STACK_WORDS."""
+    def codegen(context, builder, signature, args):
+        n = context.cast(builder, args[0], words, types.intp)
+        data = builder.alloca(context.get_data_type(types.float64), size=n)
+        itemsize = context.get_constant(types.intp, 8)
+        out = context.make_array(types.Array(types.float64, 1, "C"))(context, builder)
+        populate_array(out, data=data, shape=[n], strides=[itemsize], itemsize=itemsize,
+                       meminfo=None)
+        return out._getvalue()
+    return types.Array(types.float64, 1, "C")(words), codegen
+
+
+@njit(cache=True, inline="always")
+def work_array(words):
+    """A kernel's work of `words` float64: on its stack up to STACK_WORDS (no allocation
+    for a single sample or a control step), else on the heap."""
+    if words <= STACK_WORDS:
+        return _on_stack(words)
+    return np.empty(words)
+
+
 class Data(NamedTuple):
     """The per-call work of the recursion for K orders in blocks of `lanes` samples
     (`recursion_data`), which the caller allocates and `_blocks` borrows."""
@@ -273,6 +301,11 @@ def _rz(c, s, y0, y1):
 
 
 # ---- operations on derivative sequences (K orders, L lanes) ---------------------------
+# The helpers that loop over lanes are inlined by numba (inline="always"), not by LLVM
+# (forceinline): numba compiles and optimises a function on its own, where its arrays
+# might overlap, so a helper inlined later keeps the scalar lane loops it was compiled
+# with; inlined first, its loops see the views' constant distances in the work array and
+# vectorise (the batched recursion takes 30 % less time).
 
 @njit(cache=True, inline="always")
 def _to_child(R, cs, x, out, K, L):
@@ -356,7 +389,7 @@ def _joint_rates(w, al, a, th, d, K, L):
                 a[k, 1, l] -= bd * w[j, 0, l]
 
 
-@njit(cache=True, forceinline=True)
+@njit(cache=True, inline="always")
 def _times(I, x, out, K, L):
     """out = I x, I a constant 3x3."""
     I = _entries(I)
@@ -365,7 +398,7 @@ def _times(I, x, out, K, L):
             out[k, 0, l], out[k, 1, l], out[k, 2, l] = _tree(I, x[k, 0, l], x[k, 1, l], x[k, 2, l])
 
 
-@njit(cache=True, forceinline=True)
+@njit(cache=True, inline="always")
 def _scale(x, m, K, L):
     """x = m x."""
     for l in range(L):
@@ -374,7 +407,7 @@ def _scale(x, m, K, L):
                 x[k, e, l] *= m
 
 
-@njit(cache=True, forceinline=True)
+@njit(cache=True, inline="always")
 def _copy(x, out, K, L):
     for l in range(L):
         for k in range(K):
@@ -382,7 +415,7 @@ def _copy(x, out, K, L):
                 out[k, e, l] = x[k, e, l]
 
 
-@njit(cache=True, forceinline=True)
+@njit(cache=True, inline="always")
 def _add(x, out, K, L):
     """out += x."""
     for l in range(L):
@@ -391,7 +424,7 @@ def _add(x, out, K, L):
                 out[k, e, l] += x[k, e, l]
 
 
-@njit(cache=True, forceinline=True)
+@njit(cache=True, inline="always")
 def _constant(out, v, K, L, sign):
     """out = sign (v, 0, 0, ...), the sequence of a constant vector."""
     for l in range(L):
@@ -400,12 +433,77 @@ def _constant(out, v, K, L, sign):
                 out[k, e, l] = sign * v[e] if k == 0 else 0.0
 
 
-@njit(cache=True, forceinline=True)
+@njit(cache=True, inline="always")
 def _zero(out, K, L):
     for l in range(L):
         for k in range(K):
             for e in range(3):
                 out[k, e, l] = 0.0
+
+
+# ---- cos and sin of joint angles, in lanes ---------------------------------------------
+# libm's sincos is a call per angle, which keeps the loop over lanes scalar: it took a
+# sixth of the batched recursion.  This is fdlibm's (Sun, 1993): the angle reduced by
+# pi/2 in three parts (Cody-Waite, exact for |x| <= REDUCED), then its polynomials on
+# [-pi/4, pi/4]; branch-free, so that a loop over lanes vectorises.  Within 2 ulp of
+# libm (tests/test_kernels.py); beyond REDUCED (or not finite) libm takes over.
+
+_INV_PIO2 = 6.36619772367581382433e-01
+_PIO2 = ((1.57079632673412561417e+00, 6.07710050650619224932e-11),    # pi/2 in three
+         (6.07710050630396597660e-11, 2.02226624879595063154e-21),    # 33-bit parts and
+         (2.02226624871116645580e-21, 8.47842766036889956997e-32))    # their tails
+_S = (-1.66666666666666324348e-01, 8.33333333332248946124e-03, -1.98412698298579493134e-04,
+      2.75573137070700676789e-06, -2.50507602534068634195e-08, 1.58969099521155010221e-10)
+_C = (4.16666666666666019037e-02, -1.38888888888741095749e-03, 2.48015872894767294178e-05,
+      -2.75573143513906633035e-07, 2.08757232129817482790e-09, -1.13596475577881948265e-11)
+_ROUND = 6755399441055744.0      # 1.5 * 2^52: (y + _ROUND) - _ROUND rounds y to an integer
+REDUCED = 1e5
+
+
+@njit(cache=True, inline="always")
+def _cos_sin_reduced(x):
+    """cos x, sin x for |x| <= REDUCED, without a branch."""
+    n = (x * _INV_PIO2 + _ROUND) - _ROUND                # x = n pi/2 + y, |y| <= pi/4
+    r, w = x, 0.0
+    for part, tail in _PIO2:                             # y = y0 + y1, y1 the tail
+        t = r
+        w = n * part
+        r = t - w
+        w = n * tail - ((t - r) - w)
+    y0 = r - w
+    y1 = (r - y0) - w
+    z = y0 * y0
+    v = z * y0
+    S1, S2, S3, S4, S5, S6 = _S
+    C1, C2, C3, C4, C5, C6 = _C
+    ps = S2 + z * (S3 + z * (S4 + z * (S5 + z * S6)))
+    s = y0 - ((z * (0.5 * y1 - v * ps) - y1) - v * S1)                # fdlibm k_sin
+    pc = z * (C1 + z * (C2 + z * (C3 + z * (C4 + z * (C5 + z * C6)))))
+    hz = 0.5 * z
+    w = 1.0 - hz
+    c = w + (((1.0 - w) - hz) + (z * pc - y0 * y1))                    # fdlibm k_cos
+    quadrant = np.int64(n) & 3
+    s_q = c if quadrant & 1 else s                       # sin(y + q pi/2), cos(y + q pi/2)
+    c_q = s if quadrant & 1 else c
+    return -c_q if (quadrant + 1) & 2 else c_q, -s_q if quadrant & 2 else s_q
+
+
+@njit(cache=True, inline="always")
+def cos_sin(x):
+    """cos x, sin x of one angle."""
+    if abs(x) <= REDUCED:
+        return _cos_sin_reduced(x)
+    return np.cos(x), np.sin(x)
+
+
+@njit(cache=True, inline="always")
+def _cos_sin_lanes(x, c, s, L):
+    """c[l], s[l] = cos x[l], sin x[l] for the L lanes, as `cos_sin`."""
+    for l in range(L):
+        c[l], s[l] = _cos_sin_reduced(x[l])
+    for l in range(L):
+        if not abs(x[l]) <= REDUCED:
+            c[l], s[l] = np.cos(x[l]), np.sin(x[l])
 
 
 # ---- EJNEA: the forward and the backward step of one body -----------------------------
@@ -431,8 +529,7 @@ def _joint_motion(prismatic, Q, lo, i, qd, cs, K, L, trig):
     if trig.shape[0] > 0:
         cs[0, 0, 0], cs[0, 1, 0] = trig[i, 0], trig[i, 1]
     else:
-        for l in range(L):
-            cs[0, 0, l], cs[0, 1, l] = np.cos(th[0, l]), np.sin(th[0, l])
+        _cos_sin_lanes(th[0], cs[0, 0], cs[0, 1], L)
     for k in range(K - 1):                          # c' = -s theta', s' = c theta'
         for j in range(k + 1):
             b = _BINOM[k, j]
@@ -535,7 +632,10 @@ def _blocks(model, wrench, Q, K, lanes, out, data, trig):
             _times(inertia[i], w, t1, K, L)
             _cross(w, t1, n_m, K, L)                                        # (31), (32)
         # ---- the backward step, tip to base: the wrench on body i+1 from body i ----------
-        for i in range(N - 1, -1, -1):
+        for j in range(N):
+            i = N - 1 - j
+            if i < 0:       # never; it tells the compiler that i >= 0, so that S[i + 1] and
+                break       # S[i + 2] are one body apart (no wraparound of a negative index)
             f, n, f_m, n_m = S[i + 1, FW], S[i + 1, NW], S[i + 1, FM], S[i + 1, NM]
             if i == N - 1:              # f_{N+1}, n_{N+1}: what the tip exerts, in frame N
                 _constant(f, f_tip, K, L, 1.0)
@@ -695,7 +795,7 @@ def ejnea_sample_kernel(packed, wrench, q, dq, ddq, d3q, d4q, tau):
     """`ejnea_kernel` for one sample: q .. d4q and tau (N,)."""
     q, dq, ddq, d3q, d4q, tau = borrow((q, dq, ddq, d3q, d4q, tau))
     return _ejnea(unpack(packed), wrench, q[None], dq[None], ddq[None], d3q[None], d4q[None],
-                  tau[None], np.empty(q.shape[0] * 8 + data_words(q.shape[0], 3, 1)))
+                  tau[None], work_array(q.shape[0] * 8 + data_words(q.shape[0], 3, 1)))
 
 
 @njit(cache=True)
