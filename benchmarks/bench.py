@@ -6,7 +6,8 @@ Every figure is a median over repeats.  Pinocchio (the `pin` package, a benchmar
 extra) computes the rigid RNEA of the same LWR model side by side, as the reference for
 "compiled rigid dynamics"; its torque is also checked against ours (tau_e).  The API's
 figures are measured as a user gets them: in a fresh Python that imports only
-`ejnea_cli` (nothing loads numba or anything else first), in the same run as Pinocchio's.
+`ejnea_cli` (nothing loads numba or anything else first) and then Pinocchio, the two timed
+alternately in short rounds.
 """
 from __future__ import annotations
 
@@ -27,28 +28,57 @@ sys.path.insert(0, str(ROOT / "tests"))
 import ejnea_cli as ej                                        # noqa: E402
 from ejnea_cli.control import FeedbackLinearization, Gains  # noqa: E402
 
-# The API's figures, in a fresh process that imports only ejnea_cli: batched tau_d of
-# T = 4001 random LWR samples, one sample, one control step; seconds, as JSON.
+# The API against Pinocchio in a fresh process: it imports ejnea_cli alone and sets up the
+# API's calls (so nothing loads numba, or anything else, before ejnea_cli), then
+# Pinocchio, and times the two alternately in short rounds: the machine's speed drifts
+# (a neighbour's load), and each round's ratio is then of two figures measured within
+# milliseconds of each other.  Seconds per sample or call, per round, as JSON.
 FRESH_API = r"""
 import json, sys
-sys.path.insert(0, sys.argv[3])
+sys.path.insert(0, sys.argv[4])
 import numpy as np
 import ejnea_cli as ej
 from ejnea_cli.control import FeedbackLinearization, Gains
-from bench import median_time      # this file: it imports no more than the above
+from bench import median_time, pinocchio_model   # this file: it imports no more than the above
 
 robot = ej.load_robot(sys.argv[1])
-T = int(sys.argv[2])
+T, rounds = int(sys.argv[2]), int(sys.argv[3])
 qs = np.random.default_rng(0).uniform(-1.5, 1.5, (5, T, robot.N))
 one = [np.random.default_rng(1).uniform(-1, 1, robot.N) for _ in range(5)]
 fl = FeedbackLinearization(robot, Gains.from_poles(20.0, robot.N))
 tau_e, dtau_e, _ = ej.elastic_torques(robot, *one)
 desired = np.array(one)
-print(json.dumps({
-    "batched": median_time(lambda: ej.ejnea(robot, *qs), 20) / T,
-    "one": median_time(lambda: ej.ejnea(robot, *one), 200, 20),
-    "step": median_time(lambda: fl.torque(0.0, one[0], one[1], tau_e, dtau_e, desired), 200, 20),
-    "numba loaded": "numba" in sys.modules}))
+ours = {"batched": (lambda: ej.ejnea(robot, *qs), T, 5, 1),
+        "one": (lambda: ej.ejnea(robot, *one), 1, 50, 20),
+        "step": (lambda: fl.torque(0.0, one[0], one[1], tau_e, dtau_e, desired), 1, 50, 20)}
+numba_loaded = "numba" in sys.modules
+theirs = {}
+try:
+    import os
+    import pinocchio as pin
+    model = pinocchio_model(robot)
+    data = model.createData()
+    q, v, a = (np.ascontiguousarray(x) for x in qs[:3])
+    qT, vT, aT = (np.asfortranarray(x.T) for x in (q, v, a))
+    tau = np.empty((robot.N, T))
+    threads = os.cpu_count() or 1
+    pool = pin.ModelPool(model, threads)
+
+    def loop():
+        for k in range(T):
+            pin.rnea(model, data, q[k], v[k], a[k])
+    theirs = {"parallel": (lambda: pin.rneaInParallel(threads, pool, qT, vT, aT, tau), T, 5, 1),
+              "loop": (loop, T, 1, 1),
+              "one": (lambda: pin.rnea(model, data, one[0], one[1], one[2]), 1, 50, 20)}
+except ImportError:
+    pass
+out = {"numba loaded": numba_loaded, "ejnea": {k: [] for k in ours},
+       "pinocchio": {k: [] for k in theirs}}
+for _ in range(rounds):
+    for side, calls in (("ejnea", ours), ("pinocchio", theirs)):
+        for key, (fn, n, repeats, inner) in calls.items():
+            out[side][key].append(median_time(fn, repeats, inner) / n)
+print(json.dumps(out))
 """
 
 LWR = ROOT / "robots" / "kuka_lwr.yaml"
@@ -81,68 +111,55 @@ def pinocchio_model(robot):
     return model
 
 
-def fresh_api(T=4001) -> dict:
-    """The API's figures in a fresh process that imports only ejnea_cli (FRESH_API)."""
+def fresh_api(T=4001, rounds=15) -> dict:
+    """The API's and Pinocchio's figures, round by round, in a fresh process (FRESH_API)."""
     import json
-    p = subprocess.run([sys.executable, "-c", FRESH_API, str(LWR), str(T),
+    p = subprocess.run([sys.executable, "-c", FRESH_API, str(LWR), str(T), str(rounds),
                         str(Path(__file__).parent)], check=True,
                        capture_output=True, text=True, cwd=tempfile.gettempdir())
     return json.loads(p.stdout)
 
 
-def pinocchio_figures(robot, T=4001, quiet=False) -> dict:
-    """Pinocchio's rigid RNEA of the same model: a Python loop, rneaInParallel on every
-    core, one call; seconds per sample or call.  Empty when pin is not installed."""
+def pinocchio_check(robot):
+    """Prints how far Pinocchio's rnea of the same model is from tau_e (or that pin is not
+    installed: then there are no Pinocchio figures)."""
     try:
         import pinocchio as pin
     except ImportError:
-        if not quiet:
-            print("  (pinocchio not installed: pip install pin)")
-        return {}
-    rng = np.random.default_rng(0)
-    qs = rng.uniform(-1.5, 1.5, (5, T, robot.N))
+        print("  (pinocchio not installed: pip install pin)")
+        return
     model = pinocchio_model(robot)
     data = model.createData()
-    q, v, a = (np.ascontiguousarray(x) for x in qs[:3])
-
-    def loop():
-        for k in range(T):
-            pin.rnea(model, data, q[k], v[k], a[k])
-    out = {"loop": median_time(loop, 10) / T}
-    tau = np.empty((robot.N, T))
-    qT, vT, aT = (np.asfortranarray(x.T) for x in (q, v, a))
-    threads = os.cpu_count() or 1
-    pool = pin.ModelPool(model, threads)
-    out["parallel"] = median_time(lambda: pin.rneaInParallel(threads, pool, qT, vT, aT, tau),
-                                  20) / T
-    one = [np.random.default_rng(1).uniform(-1, 1, robot.N) for _ in range(3)]
-    out["one"] = median_time(lambda: pin.rnea(model, data, *one), 200, 20)
+    q, v, a = np.random.default_rng(0).uniform(-1.5, 1.5, (3, 50, robot.N))
     ref = np.array([pin.rnea(model, data, q[k], v[k], a[k]).copy() for k in range(50)])
-    err = np.abs(ej.ejnea2(robot, q[:50], v[:50], a[:50]) - ref).max() / np.abs(ref).max()
-    if not quiet:
-        print(f"  check: tau_e vs pinocchio rnea, max relative difference {err:.1e}")
-    return out
+    err = np.abs(ej.ejnea2(robot, q, v, a) - ref).max() / np.abs(ref).max()
+    print(f"  check: tau_e vs pinocchio rnea, max relative difference {err:.1e}")
 
 
-def api_against_pinocchio(robot, T=4001, rounds=5) -> list:
-    """(figure, ejnea, Pinocchio's, ratio, target ratio) rows: the API in a fresh process,
-    Pinocchio in this one, in `rounds` alternating rounds (the machine's speed drifts, so
-    each ratio is of two figures measured one after the other); medians over the rounds."""
-    rounds = [(fresh_api(T), pinocchio_figures(robot, T, quiet=k > 0)) for k in range(rounds)]
+def api_against_pinocchio(robot, T=4001, rounds=15) -> list:
+    """(figure, ejnea, Pinocchio's, ratio, target ratio) rows, and Pinocchio's figures: the
+    API and Pinocchio timed alternately in `rounds` short rounds in one fresh process
+    (FRESH_API); medians over the rounds, the ratio the median of the rounds' ratios."""
+    pinocchio_check(robot)
+    fig = fresh_api(T, rounds)
+    ours, theirs = fig["ejnea"], fig["pinocchio"]
+    if fig["numba loaded"]:
+        print("  note: the fresh process loaded numba (no ahead-of-time build installed)")
     names = [("ejnea, batched T = %d, per sample" % T, "batched", 0.8),
              ("ejnea, one sample", "one", 2.5),
              ("control step (CRBA + LDL^T + EJNEA_2^* + EJNEA_3^* + EJNEA)", "step", 5.0)]
     rows = []
     for name, key, target in names:
-        api = [a[key] for a, _ in rounds]
-        ref = [min(p.get("loop", np.inf), p.get("parallel", np.inf)) if key == "batched"
-               else p.get("one", np.nan) for _, p in rounds]
+        api = ours[key]
+        if not theirs:
+            ref = [np.nan] * len(api)
+        elif key == "batched":                     # Pinocchio's best: threads or a loop
+            ref = [min(p, lo) for p, lo in zip(theirs["parallel"], theirs["loop"])]
+        else:
+            ref = theirs["one"]
         rows.append((name, statistics.median(api), statistics.median(ref),
                      statistics.median(a / r for a, r in zip(api, ref)), target))
-    if any(a["numba loaded"] for a, _ in rounds):
-        print("  note: the fresh process loaded numba (no ahead-of-time build installed)")
-    pin_ = {k: statistics.median(p[k] for _, p in rounds) for k in rounds[0][1]}
-    return rows, pin_
+    return rows, {k: statistics.median(v) for k, v in theirs.items()}
 
 
 def scaling(rounds=25):
@@ -246,7 +263,7 @@ def main():
           f"{'yes' if AHEAD_OF_TIME else 'no (pip install . builds them)'}")
     robot = ej.load_robot(LWR)
     print("\nThe API in a fresh process (imports only ejnea_cli) against Pinocchio's rnea, "
-          "LWR (N = 7), us; medians of 5 alternating rounds:")
+          "LWR (N = 7), us; medians of 15 alternating rounds:")
     rows, pin_ = api_against_pinocchio(robot)
     print(f"  {'':62s} {'ejnea':>8s} {'pin':>8s} {'ratio':>6s} {'target':>7s}")
     for name, t, ref, ratio, target in rows:

@@ -1,6 +1,10 @@
 """The array API checks what comes in, once: shapes, dtypes, contiguity, finiteness.
 A bad argument is a ValueError naming it and the shape expected, never a crash or a
 wrong-sized answer; a good one in any layout gives the same numbers."""
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -238,3 +242,43 @@ def test_a_control_step_in_any_layout_gives_the_same_torque(lwr):
     bad[3, 2] = np.inf
     with pytest.raises(ValueError, match=r"^desired: holds a value that is not finite"):
         fl.torque(0.0, q, dq, tau_e, dtau_e, bad)
+
+
+SMALL_STACK = r"""
+import sys, threading
+import numpy as np
+sys.path.insert(0, sys.argv[1])
+import ejnea_cli as ej
+from ejnea_cli.control import FeedbackLinearization, Gains, crba, link_acc_jerk, plant_derivative
+from conftest import random_robot
+
+def step(robot, one):
+    fl = FeedbackLinearization(robot, Gains.from_poles(20.0, robot.N))
+    tau_e, dtau_e, _ = ej.elastic_torques(robot, *one)
+    tau = fl.torque(0.0, one[0], one[1], tau_e, dtau_e, np.array(one))
+    return (ej.ejnea(robot, *one), tau, *link_acc_jerk(robot, one[0], one[1], tau_e, dtau_e),
+            crba(robot, one[0]), plant_derivative(robot, np.concatenate(one[:4]), tau))
+
+robots = [random_robot(np.random.default_rng(N), N, prismatic=(1,)) for N in (2, 7, 13, 34, 60)]
+samples = [list(np.random.default_rng(1).uniform(-1, 1, (5, r.N))) for r in robots]
+here = [step(r, one) for r, one in zip(robots, samples)]
+threading.stack_size(32 * 1024)                  # the smallest that Python allows
+there = []
+t = threading.Thread(target=lambda: there.extend(step(r, one) for r, one in zip(robots, samples)))
+t.start()
+t.join()
+for r, one, a, b in zip(robots, samples, here, there):
+    assert all(np.array_equal(x, y) for x, y in zip(a, b)), r.N
+    assert np.array_equal(a[0], ej.ejnea(r, *(x[None] for x in one))[0]), r.N
+print("ok", len(there))
+"""
+
+
+def test_single_samples_and_control_steps_run_on_the_smallest_thread_stack():
+    """The kernels keep their work on the heap: on a thread with Python's smallest stack
+    (32 KB) a single sample, a control step, link_acc_jerk, the CRBA and the plant give the
+    numbers of the main thread and of the general path (in a subprocess, where a stack overflow shows as a
+    crash)."""
+    r = subprocess.run([sys.executable, "-c", SMALL_STACK, str(Path(__file__).parent)],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0 and r.stdout.strip() == "ok 5", r.stderr[-2000:]

@@ -8,6 +8,11 @@
 - K -> infinity recovers the rigid torque (seed 2);
 - the recursion's cos and sin against libm's.
 """
+import ctypes
+import ctypes.util
+import platform
+import sys
+
 import numpy as np
 import pytest
 from numba import njit
@@ -225,3 +230,25 @@ def test_cos_sin_of_the_recursion_is_within_2_ulp_of_libm(rng):
         assert (np.abs(mine[ok] - libm[ok]) <= 2 * ulp).all()
     beyond = ~(np.abs(x) <= REDUCED)
     assert np.array_equal(c[beyond], libm_c[beyond], equal_nan=True)
+
+
+@pytest.mark.skipif(platform.machine() not in ("x86_64", "AMD64") or sys.platform != "linux",
+                    reason="fesetround's constants are x86-64 glibc's")
+def test_cos_sin_of_the_recursion_hold_in_every_rounding_mode(rng):
+    """The reduction rounds x 2/pi by floor, not by adding 1.5 2^52 (which assumes
+    round-to-nearest): in a directed rounding mode cos and sin stay within a few ulp."""
+    x = np.concatenate([rng.uniform(-4, 4, 100000), rng.uniform(-REDUCED, REDUCED, 100000),
+                        np.arange(-2000, 2000) * (np.pi / 4)])
+    libm_c, libm_s = np.cos(x), np.sin(x)
+    ulp = np.spacing(np.maximum(np.maximum(np.abs(libm_c), np.abs(libm_s)), 1e-300))
+    fe = ctypes.CDLL(ctypes.util.find_library("m"))
+    c, s, c1, s1 = (np.empty_like(x) for _ in range(4))
+    worst = {}
+    for mode in (0x400, 0x800, 0xC00):            # FE_DOWNWARD, FE_UPWARD, FE_TOWARDZERO
+        assert fe.fesetround(mode) == 0
+        try:
+            _cos_sin_both(x, c, s, c1, s1)
+        finally:
+            fe.fesetround(0)
+        worst[mode] = max(np.max(np.abs(c - libm_c) / ulp), np.max(np.abs(s - libm_s) / ulp))
+    assert max(worst.values()) <= 4, worst

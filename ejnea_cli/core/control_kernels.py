@@ -4,9 +4,9 @@ step (12)-(15), (45)-(52), the plant (4a)-(4b) and its RK4 integration.
 All dynamics come from EJNEA's recursion (`kernels`, orders 0-2) and the CRBA below,
 which moves its spatial quantities with the same joint transform E = Rz(q)^T R_tree^T.
 Every kernel takes the robot's constants whole, packed (`model.pack`), unpacks them once
-(`kernels.unpack`) and trusts its inputs (the API checks them).  A kernel takes its
-work once (`step_data`, on its stack for a small robot); the functions it calls borrow
-it (see `kernels.borrow`), so a control step or an RK4 step allocates nothing.
+(`kernels.unpack`) and trusts its inputs (the API checks them).  A kernel allocates its
+work once (`step_data`); the functions it calls borrow it (see `kernels.borrow`), so a
+control step or an RK4 step allocates nothing.
 """
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ import numpy as np
 from numba import njit
 
 from .kernels import (Data, _blocks, _entries, _finite, _motor, _rz_t, _spring, _tree,
-                      _tree_t, borrow, cos_sin, cut, cut_data, data_words, unpack, work_array)
+                      _tree_t, borrow, cos_sin, cut, cut_data, data_words, unpack)
 from .model import PRISMATIC
 from .registry import (MODE_OPEN_LOOP as OPEN_LOOP, MODE_PD as PD,
                        MODE_PD_GRAVITY as PD_GRAVITY)
@@ -49,18 +49,13 @@ class StepData(NamedTuple):
     tau_e: np.ndarray    # (N,) the plant's spring torques (4a)-(4b)
 
 
-@njit(cache=True, inline="always")
-def step_words(N):
-    """The float64 words of a StepData for N joints."""
-    recursion = data_words(N, 1, 1) + data_words(N, 2, 1) + data_words(N, 3, 1)
-    return (2 * N + N * 9 + N * 3 + N + N * 3 + N * 9 + 2 * N * N + N + 5 * N + 3 * N
-            + recursion + 2 * N + N + 2 * N + N)
-
-
 @njit(cache=True)
-def step_data(work, N) -> StepData:
-    """StepData for N joints cut from `work` (`step_words(N)` of them): one array, from
-    the kernel's stack for a small robot (`kernels.work_array`), and no reference counts."""
+def step_data(N) -> StepData:
+    """StepData for N joints: one allocation, cut into its fields (a kernel call pays for
+    one allocation, not for 30, and no reference counts)."""
+    recursion = data_words(N, 1, 1) + data_words(N, 2, 1) + data_words(N, 3, 1)
+    work = np.empty(2 * N + N * 9 + N * 3 + N + N * 3 + N * 9 + 2 * N * N + N + 5 * N + 3 * N
+                    + recursion + 2 * N + N + 2 * N + N)
     view = borrow(work)               # the StepData returned holds `work`
     trig, o = cut(view, 0, (N, 2))
     E, o = cut(view, o, (N, 3, 3))
@@ -86,13 +81,6 @@ def step_data(work, N) -> StepData:
                     sensed, tau_e)
 
 
-@njit(cache=True, inline="always")
-def kernel_data(N) -> StepData:
-    """StepData for N joints in the calling kernel's own work (`kernels.work_array`): for
-    a kernel's body only, which is called once per call, not in a loop."""
-    return step_data(work_array(step_words(N)), N)
-
-
 # ---- CRBA (46) ------------------------------------------------------------------------
 
 @njit(cache=True)
@@ -110,7 +98,7 @@ def _trig(model, q, data):
 @njit(cache=True, nogil=True)
 def crba_kernel(packed, Q, M):
     """M(q) for every sample (46).  Q: (T, N); M: (T, N, N)."""
-    model, data = unpack(packed), kernel_data(Q.shape[1])
+    model, data = unpack(packed), step_data(Q.shape[1])
     for t in range(Q.shape[0]):
         _trig(model, Q[t], data)
         _crba(model, Q[t], M[t], data)
@@ -270,7 +258,7 @@ def link_acc_jerk_kernel(packed, wrench, q, dq, tau_e, dtau_e, ddq, d3q):
     bad = _first_not_finite((q, dq, tau_e, dtau_e))
     if bad < 0:
         _link_acc_jerk(unpack(packed), wrench, q, dq, tau_e, dtau_e, ddq, d3q,
-                       kernel_data(q.shape[0]))
+                       step_data(q.shape[0]))
         if _first_not_finite((ddq, d3q)) >= 0:
             return 4
     return bad
@@ -310,7 +298,7 @@ def fl_torque_kernel(packed, wrench, gains, q, dq, tau_e, dtau_e, qd, tau):
         if not _finite(qd):
             return 4
         _fl_torque(unpack(packed), wrench, gains, q, dq, tau_e, dtau_e, qd, tau,
-                   kernel_data(q.shape[0]))
+                   step_data(q.shape[0]))
         if _first_not_finite((tau,)) >= 0:
             return 5
     return bad
@@ -341,7 +329,7 @@ def _fl_torque(model, wrench, gains, q, dq, tau_e, dtau_e, qd, tau, data):
 def plant_kernel(packed, wrench, x, tau, dx):
     """(4a)-(4b), see `_plant`.  Returns -1, or 0 when dx is not finite (finite inputs too
     large)."""
-    _plant(unpack(packed), wrench, x, tau, dx, kernel_data(tau.shape[0]))
+    _plant(unpack(packed), wrench, x, tau, dx, step_data(tau.shape[0]))
     return _first_not_finite((dx,))
 
 
@@ -445,7 +433,7 @@ def rk4_kernel(mode, ctrl, ctrl_wrench, plant, plant_wrench, gains, max_error, x
     |q_d - q| exceeds max_error (N,): the run stops there, x is that state and nothing
     from s on is recorded."""
     N = gains.shape[1]
-    ctrl, plant, data = unpack(ctrl), unpack(plant), step_data(np.empty(step_words(N)), N)
+    ctrl, plant, data = unpack(ctrl), unpack(plant), step_data(N)
     gains, max_error, x, desired, ref, tau_ff, end, ref_end, tau_ff_end, xs, taus = borrow(
         (gains, max_error, x, desired, ref, tau_ff, end, ref_end, tau_ff_end, xs, taus))
     k1, k2, k3, k4 = np.empty(4 * N), np.empty(4 * N), np.empty(4 * N), np.empty(4 * N)

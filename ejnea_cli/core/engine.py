@@ -25,6 +25,7 @@ MOTION = ("q", "dq", "ddq", "d3q", "d4q")   # the link motion's argument names, 
 # ---- checking arrays, once ------------------------------------------------------------
 
 _F64 = np.dtype(np.float64)
+_NDARRAY, _EMPTY = np.ndarray, np.empty      # module globals: read once a call, not twice
 
 
 def _real(name, x) -> np.ndarray:
@@ -197,12 +198,14 @@ def motor_layer(robot: Robot, q, dq, ddq, tau_e, dtau_e, ddtau_e):
 def ejnea(robot: Robot, q, dq, ddq, d3q, d4q, tip_wrench=None) -> np.ndarray:
     """tau_d = EJNEA(q_d, q_d', q_d'', q_d''', q_d'''') (44), shaped like q."""
     N = robot.N
-    if (np.ndarray is type(q) is type(dq) is type(ddq) is type(d3q) is type(d4q)
+    if (_NDARRAY is type(q) is type(dq) is type(ddq) is type(d3q) is type(d4q)
             and _F64 is q.dtype is dq.dtype is ddq.dtype is d3q.dtype is d4q.dtype
             and (N,) == q.shape == dq.shape == ddq.shape == d3q.shape == d4q.shape):
-        # `ready`, unrolled: one sample as the kernel takes it, the API's hottest path
-        tau = np.empty(N)
-        k = ejnea_sample_kernel(robot.model, tip_wrench_in_last_joint(robot, tip_wrench),
+        # `ready`, unrolled, and no call for the common case of no wrench: one sample as
+        # the kernel takes it is the API's hottest path (0.3 us of 2.5 saved)
+        tau = _EMPTY(N)
+        k = ejnea_sample_kernel(robot.model, _NO_WRENCH if tip_wrench is None else
+                                tip_wrench_in_last_joint(robot, tip_wrench),
                                 q, dq, ddq, d3q, d4q, tau)
         if k >= 0:
             _answer(k, (q, dq, ddq, d3q, d4q))

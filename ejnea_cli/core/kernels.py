@@ -174,34 +174,6 @@ def borrow_as(typingctx, a, shape):
     return types.Array(a.dtype, len(shape), "C")(a, shape), codegen
 
 
-STACK_WORDS = 8192    # work arrays up to 64 KB go on the kernel's stack (`work_array`)
-
-
-@intrinsic
-def _on_stack(typingctx, words):
-    """An uninitialised float64 array of `words` on the calling function's stack, borrowed
-    (see the rule above): it lives until that function returns.  Only in a kernel's own
-    body (a function that is not called in a loop), and for words <= STACK_WORDS."""
-    def codegen(context, builder, signature, args):
-        n = context.cast(builder, args[0], words, types.intp)
-        data = builder.alloca(context.get_data_type(types.float64), size=n)
-        itemsize = context.get_constant(types.intp, 8)
-        out = context.make_array(types.Array(types.float64, 1, "C"))(context, builder)
-        populate_array(out, data=data, shape=[n], strides=[itemsize], itemsize=itemsize,
-                       meminfo=None)
-        return out._getvalue()
-    return types.Array(types.float64, 1, "C")(words), codegen
-
-
-@njit(cache=True, inline="always")
-def work_array(words):
-    """A kernel's work of `words` float64: on its stack up to STACK_WORDS (no allocation
-    for a single sample or a control step), else on the heap."""
-    if words <= STACK_WORDS:
-        return _on_stack(words)
-    return np.empty(words)
-
-
 class Data(NamedTuple):
     """The per-call work of the recursion for K orders in blocks of `lanes` samples
     (`recursion_data`), which the caller allocates and `_blocks` borrows."""
@@ -456,14 +428,14 @@ _S = (-1.66666666666666324348e-01, 8.33333333332248946124e-03, -1.98412698298579
       2.75573137070700676789e-06, -2.50507602534068634195e-08, 1.58969099521155010221e-10)
 _C = (4.16666666666666019037e-02, -1.38888888888741095749e-03, 2.48015872894767294178e-05,
       -2.75573143513906633035e-07, 2.08757232129817482790e-09, -1.13596475577881948265e-11)
-_ROUND = 6755399441055744.0      # 1.5 * 2^52: (y + _ROUND) - _ROUND rounds y to an integer
 REDUCED = 1e5
 
 
 @njit(cache=True, inline="always")
 def _cos_sin_reduced(x):
     """cos x, sin x for |x| <= REDUCED, without a branch."""
-    n = (x * _INV_PIO2 + _ROUND) - _ROUND                # x = n pi/2 + y, |y| <= pi/4
+    n = np.floor(x * _INV_PIO2 + 0.5)                   # x = n pi/2 + y, |y| <= pi/4, in
+                                                         # any rounding mode
     r, w = x, 0.0
     for part, tail in _PIO2:                             # y = y0 + y1, y1 the tail
         t = r
@@ -795,7 +767,7 @@ def ejnea_sample_kernel(packed, wrench, q, dq, ddq, d3q, d4q, tau):
     """`ejnea_kernel` for one sample: q .. d4q and tau (N,)."""
     q, dq, ddq, d3q, d4q, tau = borrow((q, dq, ddq, d3q, d4q, tau))
     return _ejnea(unpack(packed), wrench, q[None], dq[None], ddq[None], d3q[None], d4q[None],
-                  tau[None], work_array(q.shape[0] * 8 + data_words(q.shape[0], 3, 1)))
+                  tau[None], np.empty(q.shape[0] * 8 + data_words(q.shape[0], 3, 1)))
 
 
 @njit(cache=True)
