@@ -6,7 +6,13 @@ which moves its spatial quantities with the same joint transform E = Rz(q)^T R_t
 Every kernel takes the robot's constants whole, packed (`model.pack`), unpacks them once
 (`kernels.unpack`) and trusts its inputs (the API checks them).  A kernel allocates its
 work once (`step_data`); the functions it calls borrow it (see `kernels.borrow`), so a
-control step or an RK4 step allocates nothing.
+control step or an RK4 step allocates nothing.  The parts of a control step are inlined
+by numba (inline="always"): a call counts a reference to each of the ~40 arrays of the
+Model and the StepData it is handed, on entry and on exit (a fifth of a control step's
+time went to those counts); the recursion `kernels._blocks` stays a call.  An inlined
+part borrows its caller's arrays, and a function must not borrow what it allocates, so
+a kernel hands its StepData to its parts through one call (`_fl_torque`, `_crba_each`,
+`_link_acc_jerk_call`, `_plant`).
 """
 from __future__ import annotations
 
@@ -83,7 +89,7 @@ def step_data(N) -> StepData:
 
 # ---- CRBA (46) ------------------------------------------------------------------------
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _trig(model, q, data):
     """data.trig = cos and sin theta of every joint at q (theta = 0 if prismatic), which
     the CRBA and the recursions of the same sample share."""
@@ -98,13 +104,19 @@ def _trig(model, q, data):
 @njit(cache=True, nogil=True)
 def crba_kernel(packed, Q, M):
     """M(q) for every sample (46).  Q: (T, N); M: (T, N, N)."""
-    model, data = unpack(packed), step_data(Q.shape[1])
+    _crba_each(unpack(packed), Q, M, step_data(Q.shape[1]))
+
+
+@njit(cache=True)
+def _crba_each(model, Q, M, data):
+    """M(q) for every sample of Q, in `data` (a call: its caller allocated `data`)."""
+    Q, M = borrow((Q, M))
     for t in range(Q.shape[0]):
         _trig(model, Q[t], data)
         _crba(model, Q[t], M[t], data)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _crba(model, q, M, data):
     """M(q) by the Composite Rigid Body Algorithm (Featherstone 6.2), data.trig being that
     of q (`_trig`).  The inertia of the
@@ -172,7 +184,7 @@ def _crba(model, q, M, data):
 # inside the compiled control step with no call overhead and no square roots, and the
 # factor is reused for the two solves (49)-(50).
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _ldl(A, L, D):
     """A = L D L^T for symmetric positive definite A (unit lower-triangular L)."""
     A, L, D = borrow((A, L, D))
@@ -191,7 +203,7 @@ def _ldl(A, L, D):
             L[j, i] = 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _ldl_solve(L, D, b, x):
     """x = (L D L^T)^-1 b."""
     L, D, b, x = borrow((L, D, b, x))
@@ -226,7 +238,7 @@ def ldl_solve_kernel(L, D, b, x):
 
 # ---- the control step, one sample (12)-(15), (45)-(52) --------------------------------
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _tau_e_one(model, wrench, P, data):
     """tau_e and its derivatives 0..P at one sample: from q, q', .., q^(P+2) in the first
     P+3 columns of data.cols[0] (and data.trig of that q) into the first P+1 of
@@ -257,14 +269,20 @@ def link_acc_jerk_kernel(packed, wrench, q, dq, tau_e, dtau_e, ddq, d3q):
     computed), or 4 when the result is not (finite inputs too large)."""
     bad = _first_not_finite((q, dq, tau_e, dtau_e))
     if bad < 0:
-        _link_acc_jerk(unpack(packed), wrench, q, dq, tau_e, dtau_e, ddq, d3q,
-                       step_data(q.shape[0]))
+        _link_acc_jerk_call(unpack(packed), wrench, q, dq, tau_e, dtau_e, ddq, d3q,
+                            step_data(q.shape[0]))
         if _first_not_finite((ddq, d3q)) >= 0:
             return 4
     return bad
 
 
 @njit(cache=True)
+def _link_acc_jerk_call(model, wrench, q, dq, tau_e, dtau_e, ddq, d3q, data):
+    """`_link_acc_jerk` as a call (its caller allocated `data`)."""
+    _link_acc_jerk(model, wrench, q, dq, tau_e, dtau_e, ddq, d3q, data)
+
+
+@njit(cache=True, inline="always")
 def _link_acc_jerk(model, wrench, q, dq, tau_e, dtau_e, ddq, d3q, data):
     """(14)-(15): q'' and q''' from q, q', tau_e, tau_e' (CRBA, LDL^T, EJNEA_2^*, EJNEA_3^*)."""
     model, q, dq, tau_e, dtau_e, ddq, d3q, data = borrow((model, q, dq, tau_e, dtau_e, ddq,
