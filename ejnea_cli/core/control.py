@@ -29,8 +29,8 @@ from functools import partial
 
 from .compiled import (crba_kernel, fl_torque_kernel, ldl_kernel, ldl_solve_kernel,
                        link_acc_jerk_kernel, plant_kernel, rk4_kernel)
-from .engine import (_F64, OVERFLOW, _real, ejnea, finite, motor_side, ready, series, spring_torque,
-                     tau_e_derivatives, tip_wrench_in_last_joint)
+from .engine import (_EMPTY, _F64, _NDARRAY, OVERFLOW, _real, ejnea, finite, motor_side,
+                     series, spring_torque, tau_e_derivatives, tip_wrench_in_last_joint)
 from .model import Robot
 from .trajectory import Trajectory
 from .nominal import feedforward_at
@@ -184,12 +184,16 @@ class FeedbackLinearization:
     def torque(self, t, q, dq, tau_e, dtau_e, desired) -> np.ndarray:
         """Motor torque (N,) from one measurement.  `desired` is a Trajectory (evaluated at
         t, in SI) or a (5, N) array of q_d, q_d', q_d'', q_d''', q_d'''' at t."""
-        if not (ready(self.robot.N, (q, dq, tau_e, dtau_e)) and type(desired) is np.ndarray
-                and desired.dtype is _F64 and desired.shape == self._desired_shape):
+        robot = self.robot
+        N = robot.N
+        if not (_NDARRAY is type(q) is type(dq) is type(tau_e) is type(dtau_e) is type(desired)
+                and _F64 is q.dtype is dq.dtype is tau_e.dtype is dtau_e.dtype is desired.dtype
+                and (N,) == q.shape == dq.shape == tau_e.shape == dtau_e.shape
+                and desired.shape == self._desired_shape):      # as the kernel takes them
             desired = self._desired(t, desired)                  # convert or refuse
-            q, dq, tau_e, dtau_e = _one_sample(self.robot, MEASURED, (q, dq, tau_e, dtau_e))
-        tau = np.empty(self.robot.N)
-        k = fl_torque_kernel(self.robot.model, self.wrench, self._gains, q, dq, tau_e, dtau_e,
+            q, dq, tau_e, dtau_e = _one_sample(robot, MEASURED, (q, dq, tau_e, dtau_e))
+        tau = _EMPTY(N)
+        k = fl_torque_kernel(robot.model, self.wrench, self._gains, q, dq, tau_e, dtau_e,
                              desired, tau)
         if k >= 0:
             _not_finite(MEASURED + ("desired",), k, "tau")

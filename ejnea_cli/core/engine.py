@@ -61,17 +61,6 @@ def series(robot: Robot, names, values):
     return out, len(shape) == 1
 
 
-def ready(N, arrays) -> bool:
-    """Whether every array is already one sample as the single-sample kernels take it: a
-    float64 (N,) array, of any strides.  The controller's case, checked in ~0.1 us an
-    array; anything else goes the general way (`series`), which converts or refuses it."""
-    shape = (N,)
-    for a in arrays:
-        if type(a) is not np.ndarray or a.dtype is not _F64 or a.shape != shape:
-            return False
-    return True
-
-
 def finite(name, a) -> np.ndarray:
     if not np.isfinite(a).all():
         raise ValueError(f"{name}: holds a value that is not finite (nan or inf)")
@@ -201,8 +190,10 @@ def ejnea(robot: Robot, q, dq, ddq, d3q, d4q, tip_wrench=None) -> np.ndarray:
     if (_NDARRAY is type(q) is type(dq) is type(ddq) is type(d3q) is type(d4q)
             and _F64 is q.dtype is dq.dtype is ddq.dtype is d3q.dtype is d4q.dtype
             and (N,) == q.shape == dq.shape == ddq.shape == d3q.shape == d4q.shape):
-        # `ready`, unrolled, and no call for the common case of no wrench: one sample as
-        # the kernel takes it is the API's hottest path (0.3 us of 2.5 saved)
+        # one sample as the kernel takes it: float64 (N,) ndarrays of any strides, checked
+        # in one expression (no loop, no call; nor for the common case of no wrench): the
+        # API's hottest path, with FeedbackLinearization.torque's (0.3 us of 2.5 saved).
+        # Anything else goes the general way (`series`), which converts or refuses it.
         tau = _EMPTY(N)
         k = ejnea_sample_kernel(robot.model, _NO_WRENCH if tip_wrench is None else
                                 tip_wrench_in_last_joint(robot, tip_wrench),
