@@ -111,7 +111,7 @@ def pinocchio_model(robot):
     return model
 
 
-def fresh_api(T=4001, rounds=15) -> dict:
+def fresh_api(T=4001, rounds=61) -> dict:
     """The API's and Pinocchio's figures, round by round, in a fresh process (FRESH_API)."""
     import json
     p = subprocess.run([sys.executable, "-c", FRESH_API, str(LWR), str(T), str(rounds),
@@ -136,7 +136,7 @@ def pinocchio_check(robot):
     print(f"  check: tau_e vs pinocchio rnea, max relative difference {err:.1e}")
 
 
-def api_against_pinocchio(robot, T=4001, rounds=15) -> list:
+def api_against_pinocchio(robot, T=4001, rounds=61) -> list:
     """(figure, ejnea, Pinocchio's, ratio, target ratio) rows, and Pinocchio's figures: the
     API and Pinocchio timed alternately in `rounds` short rounds in one fresh process
     (FRESH_API); medians over the rounds, the ratio the median of the rounds' ratios."""
@@ -263,7 +263,7 @@ def main():
           f"{'yes' if AHEAD_OF_TIME else 'no (pip install . builds them)'}")
     robot = ej.load_robot(LWR)
     print("\nThe API in a fresh process (imports only ejnea_cli) against Pinocchio's rnea, "
-          "LWR (N = 7), us; medians of 15 alternating rounds:")
+          "LWR (N = 7), us; medians of 61 alternating rounds:")
     rows, pin_ = api_against_pinocchio(robot)
     print(f"  {'':62s} {'ejnea':>8s} {'pin':>8s} {'ratio':>6s} {'target':>7s}")
     for name, t, ref, ratio, target in rows:

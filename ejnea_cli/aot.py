@@ -8,9 +8,10 @@ source, into the extension module `ejnea_cli._aot` with numba's ahead-of-time co
 there (it loads in about a millisecond and needs no numba), else from numba's
 just-in-time build (for instance when the extension could not be built).
 
-The extension's kernels release the GIL like the just-in-time ones, so a batch spreads
-over the cores with either build.  Arrays are typed with layout 'A' (any strides), so
-the build takes whatever views the Python side passes.  Not imported at run time.
+The extension's kernels release the GIL as the just-in-time ones do (each as its
+`@njit(nogil=...)` says), so a batch spreads over the cores with either build.  Arrays
+are typed with layout 'A' (any strides), so the build takes whatever views the Python
+side passes.  Not imported at run time.
 """
 from __future__ import annotations
 
@@ -67,28 +68,33 @@ def _signatures():
     }
 
 
-def _gil_free_compiler():
-    """numba.pycc compiles with default flags, which keep the GIL in the wrapper; the
-    kernels are pure computation on arrays, so they are compiled to release it, as
-    numba's nogil=True does."""
+def _gil_as_declared(kernels):
+    """numba.pycc compiles every export with one set of flags, which keep the GIL in the
+    wrapper.  Each kernel here is compiled to release it as its own `@njit(nogil=...)`
+    says, so the two builds agree: the batch kernels release it (threads run their
+    parts), the one-sample ones keep it (releasing and taking it back would cost a
+    twentieth of their call, as numpy keeps it for small arrays)."""
     import numba.pycc.compiler as pycc
-    from numba.core.compiler import Flags
+    nogil = {fn.py_func: fn.targetoptions.get("nogil", False) for fn in kernels}
+    compile_extra = pycc.compile_extra
 
-    class GilFree(Flags):
-        def __init__(self, *args, **kwargs):
-            super().__init__(*args, **kwargs)
-            self.release_gil = True
-
-    pycc.Flags = GilFree
+    def compile_as_declared(typingctx, targetctx, func, args, return_type, flags, *rest,
+                            **kwargs):
+        flags = flags.copy()
+        flags.release_gil = nogil.get(func, False)
+        return compile_extra(typingctx, targetctx, func, args, return_type, flags, *rest,
+                             **kwargs)
+    pycc.compile_extra = compile_as_declared
 
 
 def extension():
     """The setuptools Extension that compiles every kernel into ejnea_cli._aot."""
     from numba.pycc import CC
 
-    _gil_free_compiler()
+    signatures = _signatures()
+    _gil_as_declared([fn for fn, _ in signatures.values()])
     cc = CC(MODULE)
     cc.target_cpu = "host"      # built where it runs (pip builds from source)
-    for name, (fn, signature) in _signatures().items():
+    for name, (fn, signature) in signatures.items():
         cc.export(name, signature)(fn.py_func)
     return cc.distutils_extension(optional=True)

@@ -131,3 +131,38 @@ def test_a_fresh_process_spreads_a_batch_over_the_cores_without_numba(tmp_path):
                        capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr
     assert p.stdout.split() == ["False", "True"], p.stdout
+
+
+def _main_thread_progress_during(call) -> int:
+    """How many times this thread got the GIL back while `call` ran in another one."""
+    import threading
+    started, done, count = threading.Event(), threading.Event(), 0
+
+    def work():
+        started.set()
+        call()
+        done.set()
+    worker = threading.Thread(target=work)
+    worker.start()
+    started.wait()
+    while not done.is_set():
+        count += 1
+    worker.join()
+    return count
+
+
+def test_both_builds_release_the_gil_in_a_batch_kernel(tmp_path):
+    """A batch kernel (@njit(nogil=True)) lets other threads run while it works, in the
+    ahead-of-time build as in the just-in-time one (`ejnea_cli.aot` compiles each kernel
+    as its decorator says): the main thread counts while the other computes."""
+    aot = installed_aot(tmp_path)
+    import ejnea_cli as ej
+    robot = ej.load_robot(LWR)
+    wrench = tip_wrench_in_last_joint(robot, None)
+    qs = np.random.default_rng(0).uniform(-1, 1, (5, 400000, 7))
+    tau = np.empty((400000, 7))
+    assert kernels.ejnea_kernel.targetoptions.get("nogil")
+    for build in (aot, kernels):
+        build.ejnea_kernel(robot.model, wrench, *(x[:16] for x in qs), tau[:16])  # compiled
+        assert _main_thread_progress_during(
+            lambda: build.ejnea_kernel(robot.model, wrench, *qs, tau)) > 500000

@@ -762,7 +762,7 @@ def ejnea_kernel(packed, wrench, q, dq, ddq, d3q, d4q, tau):
                   np.empty(n * N * 8 + data_words(N, 3, 1 if T == 1 else LANES)))
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)         # one sample: keeps the GIL (see `ejnea_cli.aot`)
 def ejnea_sample_kernel(packed, wrench, q, dq, ddq, d3q, d4q, tau):
     """`ejnea_kernel` for one sample: q .. d4q and tau (N,)."""
     q, dq, ddq, d3q, d4q, tau = borrow((q, dq, ddq, d3q, d4q, tau))
