@@ -34,7 +34,7 @@ from ejnea_cli.control import FeedbackLinearization, Gains  # noqa: E402
 # (a neighbour's load), and each round's ratio is then of two figures measured within
 # milliseconds of each other.  Seconds per sample or call, per round, as JSON.
 FRESH_API = r"""
-import json, sys
+import json, os, sys
 sys.path.insert(0, sys.argv[4])
 import numpy as np
 import ejnea_cli as ej
@@ -54,7 +54,6 @@ ours = {"batched": (lambda: ej.ejnea(robot, *qs), T, 5, 1),
 numba_loaded = "numba" in sys.modules
 theirs = {}
 try:
-    import os
     import pinocchio as pin
     model = pinocchio_model(robot)
     data = model.createData()

@@ -1,7 +1,8 @@
 """The compiled kernels of the core, by name: from the ahead-of-time build when the
 package was installed with it (the extension `ejnea_cli._aot`, which loads in about a
 millisecond and needs no numba), else from numba's just-in-time build of `kernels`
-(cached on disk).  Both builds release the GIL.  See `ejnea_cli.aot`."""
+(cached on disk).  Both release the GIL where a kernel's `@njit(nogil=True)` says so.
+See `ejnea_cli.aot`."""
 BUILD = 5   # the kernels' signatures; an ahead-of-time build of another is ignored
 
 try:

@@ -283,10 +283,10 @@ def _link_acc_jerk_call(model, wrench, q, dq, tau_e, dtau_e, ddq, d3q, data):
 
 
 @njit(cache=True, inline="always")
-def _link_acc_jerk(model, wrench, q, dq, tau_e, dtau_e, ddq, d3q, data):
-    """(14)-(15): q'' and q''' from q, q', tau_e, tau_e' (CRBA, LDL^T, EJNEA_2^*, EJNEA_3^*)."""
-    model, q, dq, tau_e, dtau_e, ddq, d3q, data = borrow((model, q, dq, tau_e, dtau_e, ddq,
-                                                          d3q, data))
+def _link_acceleration(model, wrench, q, dq, tau_e, ddq, data):
+    """q'' from M(q) q'' + n(q, q') = tau_e ((4a), (14)) by the CRBA, LDL^T and
+    EJNEA_2^*; leaves M's factors in data.L, data.D and q, q', 0 in data.cols."""
+    model, q, dq, tau_e, ddq, data = borrow((model, q, dq, tau_e, ddq, data))
     N = q.shape[0]
     cols, outs, b = data.cols[0], data.outs[0], data.rhs
     _trig(model, q, data)
@@ -298,6 +298,16 @@ def _link_acc_jerk(model, wrench, q, dq, tau_e, dtau_e, ddq, d3q, data):
     for i in range(N):
         b[i] = tau_e[i] - outs[i, 0]
     _ldl_solve(data.L, data.D, b, ddq)                      # (47), (49), (51)
+
+
+@njit(cache=True, inline="always")
+def _link_acc_jerk(model, wrench, q, dq, tau_e, dtau_e, ddq, d3q, data):
+    """(14)-(15): q'' and q''' from q, q', tau_e, tau_e' (CRBA, LDL^T, EJNEA_2^*, EJNEA_3^*)."""
+    model, q, dq, tau_e, dtau_e, ddq, d3q, data = borrow((model, q, dq, tau_e, dtau_e, ddq,
+                                                          d3q, data))
+    N = q.shape[0]
+    cols, outs, b = data.cols[0], data.outs[0], data.rhs
+    _link_acceleration(model, wrench, q, dq, tau_e, ddq, data)
     for i in range(N):
         cols[i, 2], cols[i, 3] = ddq[i], 0.0
     _tau_e_one(model, wrench, 1, data)                      # EJNEA_3^*(q, q', q'', 0)
@@ -360,20 +370,13 @@ def _plant(model, wrench, x, tau, dx, data):
     model, x, tau, dx, data = borrow((model, x, tau, dx, data))
     N = tau.shape[0]
     q, th, dq, dth = x[:N], x[N:2 * N], x[2 * N:3 * N], x[3 * N:]
-    tau_e, b, cols, outs = data.tau_e, data.rhs, data.cols[0], data.outs[0]
+    tau_e = data.tau_e
     B, F, K, ks = model.B, model.F, model.K, model.spring
     for i in range(N):
         tau_e[i] = _spring(K[i], ks[i], th[i] - q[i])[0]
-    _trig(model, q, data)
-    _crba(model, q, data.M, data)
-    _ldl(data.M, data.L, data.D)
-    for i in range(N):
-        cols[i, 0], cols[i, 1], cols[i, 2] = q[i], dq[i], 0.0
-    _tau_e_one(model, wrench, 0, data)
     for i in range(N):
         dx[i], dx[N + i] = dq[i], dth[i]
-        b[i] = tau_e[i] - outs[i, 0]
-    _ldl_solve(data.L, data.D, b, dx[2 * N:3 * N])                      # (4a)
+    _link_acceleration(model, wrench, q, dq, tau_e, dx[2 * N:3 * N], data)    # (4a)
     for i in range(N):
         dx[3 * N + i] = (tau[i] - F[i] * dth[i] - tau_e[i]) / B[i]      # (4b)
 

@@ -25,7 +25,7 @@ MOTION = ("q", "dq", "ddq", "d3q", "d4q")   # the link motion's argument names, 
 # ---- checking arrays, once ------------------------------------------------------------
 
 _F64 = np.dtype(np.float64)
-_NDARRAY, _EMPTY = np.ndarray, np.empty      # module globals: read once a call, not twice
+_NDARRAY, _EMPTY = np.ndarray, np.empty      # one lookup each on the one-sample paths
 
 
 def _real(name, x) -> np.ndarray:
@@ -201,8 +201,7 @@ def ejnea(robot: Robot, q, dq, ddq, d3q, d4q, tip_wrench=None) -> np.ndarray:
         if k >= 0:
             _answer(k, (q, dq, ddq, d3q, d4q))
         return tau
-    motion = (q, dq, ddq, d3q, d4q)
-    qs, single = series(robot, MOTION, motion)
+    qs, single = series(robot, MOTION, (q, dq, ddq, d3q, d4q))
     wrench = tip_wrench_in_last_joint(robot, tip_wrench)
     T = qs[0].shape[0]
     tau = np.empty(qs[0].shape)

@@ -100,12 +100,12 @@ EQUATIONS = {
     43: ("_motor", "tau = B theta_m'' + F theta_m' + tau_e"),
     44: ("ejnea_kernel", "tau_d = EJNEA(q_d, q_d', q_d'', q_d''', q_d'''')"),
     45: ("_fl_torque", "tau = EJNEA(q, q', q'', q''', v)"),
-    46: ("_link_acc_jerk", "A = M(q) by the CRBA, factored A = L D L^T"),
-    47: ("_link_acc_jerk", "b1 = tau_e - n(q, q')"),
+    46: ("_link_acceleration", "A = M(q) by the CRBA, factored A = L D L^T"),
+    47: ("_link_acceleration", "b1 = tau_e - n(q, q')"),
     48: ("_link_acc_jerk", "b2 = tau_e' - (M' q' + n')"),
-    49: ("_link_acc_jerk", "A q'' = b1"),
+    49: ("_link_acceleration", "A q'' = b1"),
     50: ("_link_acc_jerk", "A q''' = b2"),
-    51: ("_link_acc_jerk", "b1 = tau_e - EJNEA_2^*(q, q', 0)"),
+    51: ("_link_acceleration", "b1 = tau_e - EJNEA_2^*(q, q', 0)"),
     52: ("_link_acc_jerk", "b2 = tau_e' - EJNEA_3^*(q, q', q'', 0)"),
 }
 
@@ -418,7 +418,7 @@ def _zero(out, K, L):
 # sixth of the batched recursion.  This is fdlibm's (Sun, 1993): the angle reduced by
 # pi/2 in three parts (Cody-Waite, exact for |x| <= REDUCED), then its polynomials on
 # [-pi/4, pi/4]; branch-free, so that a loop over lanes vectorises.  Within 2 ulp of
-# libm (tests/test_kernels.py); beyond REDUCED (or not finite) libm takes over.
+# libm (tests/test_engine.py); beyond REDUCED (or not finite) libm takes over.
 
 _INV_PIO2 = 6.36619772367581382433e-01
 _PIO2 = ((1.57079632673412561417e+00, 6.07710050650619224932e-11),    # pi/2 in three
@@ -757,9 +757,7 @@ def ejnea_kernel(packed, wrench, q, dq, ddq, d3q, d4q, tau):
     0..4 of an input that holds a value that is not finite (tau is then not
     computed), or 5 when tau overflows (finite inputs too large)."""
     T, N = q.shape
-    n = min(T, STRETCH)
-    return _ejnea(unpack(packed), wrench, q, dq, ddq, d3q, d4q, tau,
-                  np.empty(n * N * 8 + data_words(N, 3, 1 if T == 1 else LANES)))
+    return _ejnea(unpack(packed), wrench, q, dq, ddq, d3q, d4q, tau, np.empty(_ejnea_words(T, N)))
 
 
 @njit(cache=True)         # one sample: keeps the GIL (see `ejnea_cli.aot`)
@@ -767,7 +765,13 @@ def ejnea_sample_kernel(packed, wrench, q, dq, ddq, d3q, d4q, tau):
     """`ejnea_kernel` for one sample: q .. d4q and tau (N,)."""
     q, dq, ddq, d3q, d4q, tau = borrow((q, dq, ddq, d3q, d4q, tau))
     return _ejnea(unpack(packed), wrench, q[None], dq[None], ddq[None], d3q[None], d4q[None],
-                  tau[None], np.empty(q.shape[0] * 8 + data_words(q.shape[0], 3, 1)))
+                  tau[None], np.empty(_ejnea_words(1, q.shape[0])))
+
+
+@njit(cache=True, inline="always")
+def _ejnea_words(T, N):
+    """The float64 words of `_ejnea`'s work for T samples of N joints."""
+    return min(T, STRETCH) * N * (5 + 3) + data_words(N, 3, 1 if T == 1 else LANES)
 
 
 @njit(cache=True)
@@ -777,7 +781,7 @@ def _ejnea(model, wrench, q, dq, ddq, d3q, d4q, tau, work):
     T, N = q.shape
     B, F, K, ks = model.B, model.F, model.K, model.spring
     n = min(T, STRETCH)
-    Q, o = cut(work, 0, (n, N, 5))
+    Q, o = cut(work, 0, (n, N, 5))                   # `_ejnea_words`: Q, e and the data
     e, o = cut(work, o, (n, N, 3))
     data, o = cut_data(work, o, N, 3, 1 if T == 1 else LANES)
     no_trig = np.empty((0, 2))
