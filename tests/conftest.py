@@ -1,38 +1,12 @@
 """Shared fixtures: the bundled specs and random robots for algorithm-vs-algorithm tests."""
-import importlib.machinery
-import os
-import sys
 from pathlib import Path
 
+import numpy as np
+import pytest
+
+from ejnea_cli.core.model import PRISMATIC, REVOLUTE, from_dh
+
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def _test_the_installed_build():
-    """CI installs the package, its kernels compiled ahead of time, then runs the suite
-    from the clone, whose kernels numba would compile just in time (minutes).  When the
-    installed package is this very source, file for file, the suite tests it instead;
-    otherwise (not installed, installed from other source, editable) the source tree."""
-    source = ROOT / "ejnea_cli"
-    others = [p for p in sys.path if Path(os.path.abspath(p or os.curdir)) != ROOT]
-    spec = importlib.machinery.PathFinder.find_spec("ejnea_cli", others)
-    if spec is None or not spec.submodule_search_locations:
-        return
-    installed = Path(list(spec.submodule_search_locations)[0])
-    if installed.resolve() == source.resolve() or not list(installed.glob("_aot*")):
-        return
-    for file in source.rglob("*.py"):
-        twin = installed / file.relative_to(source)
-        if not twin.is_file() or twin.read_bytes() != file.read_bytes():
-            return
-    sys.path[:] = others
-
-
-_test_the_installed_build()
-
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-
-from ejnea_cli.core.model import PRISMATIC, REVOLUTE, from_dh  # noqa: E402
 
 LWR = ROOT / "robots" / "kuka_lwr.yaml"
 PLANAR = ROOT / "robots" / "planar_2r.yaml"
@@ -84,32 +58,16 @@ def rng():
     return np.random.default_rng(20151001)
 
 
-def readme_section(title) -> str:
-    """The README's section `## title`, up to the next one."""
-    text = (ROOT / "README.md").read_text()
-    start = text.index(f"\n## {title}\n")
-    end = text.find("\n## ", start + 1)
-    return text[start:end if end >= 0 else None]
-
-
-def readme_shell(tmp_path):
-    """A copy of the bundled specs in tmp_path, and a function that runs a README block
-    there: bash (`-euo pipefail`, `ejnea` and `python` being this interpreter, the
-    package run as `python -m ejnea_cli`) or Python.  Returns the CompletedProcess."""
-    import shutil
-    import subprocess
-    shutil.copytree(ROOT / "robots", tmp_path / "robots")
-    shutil.copytree(ROOT / "trajectories", tmp_path / "trajectories")
-    bindir = tmp_path / ".bin"
-    bindir.mkdir()
-    (bindir / "ejnea").write_text(f'#!/bin/sh\nexec "{sys.executable}" -m ejnea_cli "$@"\n')
-    (bindir / "ejnea").chmod(0o755)
-    (bindir / "python").symlink_to(sys.executable)
-    env = {**os.environ, "PATH": f"{bindir}{os.pathsep}{os.environ['PATH']}"}
-
-    def run(code, lang="bash"):
-        cmd = ["bash", "-euo", "pipefail", "-c", code] if lang == "bash" else \
-            [sys.executable, "-c", code]
-        return subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True,
-                              timeout=300)
-    return run
+def shown(quoted, printed) -> bool:
+    """Whether `quoted` is one of the lines `printed`, where `< X` in it stands for a
+    number at most X (a figure at the level of rounding, which no machine need repeat)."""
+    import re
+    parts = re.split(r"< ([0-9.]+(?:e[+-]?[0-9]+)?)", quoted)
+    pattern = re.compile("".join(re.escape(p) if k % 2 == 0 else r"([0-9.]+(?:e[+-]?[0-9]+)?)"
+                                 for k, p in enumerate(parts)))
+    bounds = [float(b) for b in parts[1::2]]
+    for line in printed:
+        m = pattern.fullmatch(line)
+        if m and all(float(v) <= b for v, b in zip(m.groups(), bounds)):
+            return True
+    return False

@@ -13,7 +13,7 @@ import ejnea_cli
 from ejnea_cli.app.cli import main
 from ejnea_cli.control import Gains, run
 from ejnea_cli.core.engine import elastic_torques, motor_layer, spring_torque
-from ejnea_cli.core.model import PRISMATIC, rot_x, rot_z
+from ejnea_cli.core.model import rot_x, rot_z
 
 from conftest import LWR, LWR_TRAJ, PLANAR, PLANAR_TRAJ, random_motion
 

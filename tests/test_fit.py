@@ -17,7 +17,6 @@ import ejnea_cli
 import ejnea_cli as ej
 from ejnea_cli.app.cli import main
 from ejnea_cli.core.nominal import feedforward_at
-from ejnea_cli.core.trajectory import FALL
 
 from conftest import LWR, LWR_TRAJ, PLANAR, ROOT, smooth_path
 

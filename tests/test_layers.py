@@ -8,8 +8,8 @@ import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "ejnea_cli"
 # rank of each layer: a module may import only from its own layer or lower ones
-RANKS = {"_aot": 0, "core": 1, "io": 2, "app": 3}
-FACADES = {"ejnea_cli", "ejnea_cli.__main__", "ejnea_cli.control", "ejnea_cli.aot"}
+RANKS = {"build": 0, "exports": 0, "core": 1, "io": 2, "app": 3}
+FACADES = {"ejnea_cli", "ejnea_cli.__main__", "ejnea_cli.control"}
 
 
 def _modules():
@@ -36,7 +36,7 @@ def _imports(name, path):
         elif isinstance(node, ast.Import):
             found.update(a.name for a in node.names if a.name.startswith("ejnea_cli"))
     modules = _modules()
-    return {m for m in found if m in modules or m == "ejnea_cli._aot"} - {name}
+    return {m for m in found if m in modules} - {name}
 
 
 def _layer(name):

@@ -6,7 +6,6 @@ itself: every limit holds at the answer, one does not 1 % faster)."""
 from __future__ import annotations
 
 import csv
-import re
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
@@ -23,7 +22,7 @@ from ejnea_cli.core.engine import motor_side
 from ejnea_cli.core.limits import LimitCheck
 from ejnea_cli.core.trajectory import Trajectory
 
-from conftest import LWR, LWR_TRAJ, PLANAR, PLANAR_TRAJ, ROOT, readme_section, readme_shell
+from conftest import LWR, LWR_TRAJ, PLANAR, PLANAR_TRAJ, ROOT
 
 PANDA = ROOT / "robots" / "panda_elastic.yaml"
 LWR_URDF_SPEC = ROOT / "robots" / "kuka_lwr_urdf.yaml"
@@ -469,22 +468,6 @@ def test_installed_ejnea_refuses_bad_limits_and_impossible_retimes_in_one_line(t
 
 
 # ---- the README ------------------------------------------------------------------------------
-
-def test_readme_limits_section_runs_as_written(tmp_path):
-    """The Limits section's commands, in a copy of the repository's specs (`ejnea` run as
-    `python -m ejnea_cli`), print the lines the section shows."""
-    section = readme_section("Limits: can the motors do it?")
-    (code,) = re.findall(r"```bash\n(.*?)```", section, re.S)
-    shown = re.findall(r"^    (wrote .*)$", section, re.M)
-    assert len(shown) == 2
-    r = readme_shell(tmp_path)(code)
-    assert r.returncode == 0, r.stdout + r.stderr
-    printed = r.stdout.splitlines()
-    for line in shown:
-        assert line in printed, (line, printed)
-    assert printed[-1].endswith("; limits ok")
-    assert "limits exceeded: panda_joint4 q" in printed[3]      # validate's pair line
-
 
 def test_retime_of_samples_writes_the_waypoints_of_the_scaled_fit(tmp_path):
     """A samples spec: the answer is the scaled fit, written as waypoints, checked like the

@@ -3,7 +3,6 @@ the fastest elastic mode against the plant's linearisation, and the command line
 warnings and progress (issue 17)."""
 import os
 import pty
-import re
 import subprocess
 import sys
 
@@ -13,7 +12,6 @@ import yaml
 from click.testing import CliRunner
 
 import ejnea_cli
-from ejnea_cli.app import commands
 from ejnea_cli.app.cli import main
 from ejnea_cli.control import (PD, Diverged, elastic_modes, initial_state,
                                plant_derivative, run)
@@ -21,8 +19,7 @@ from ejnea_cli.core.engine import rigid_torque
 from ejnea_cli.core.nominal import feedforward
 from ejnea_cli.io.reading import read_result
 
-from conftest import (LWR, LWR_TRAJ, PLANAR, PLANAR_TRAJ, random_robot, readme_section,
-                      readme_shell)
+from conftest import (LWR, LWR_TRAJ, PLANAR, PLANAR_TRAJ, random_robot)
 
 DEG = np.pi / 180
 
@@ -244,26 +241,6 @@ def test_bad_pd_and_divergence_options(tmp_path, args, fragment):
 
 # ---- first use and long runs ---------------------------------------------------------
 
-def test_a_cold_kernel_is_announced(tmp_path, monkeypatch):
-    """`_cold`: a fresh cached numba function is cold until called; with the kernels
-    just in time and cold, `track` says so in one line on stderr first."""
-    numba = pytest.importorskip("numba")
-    (tmp_path / "fresh_kernel.py").write_text(
-        "from numba import njit\n\n@njit(cache=True)\ndef twice(x):\n    return 2 * x\n")
-    monkeypatch.syspath_prepend(str(tmp_path))
-    import fresh_kernel
-    assert commands._cold(fresh_kernel.twice)
-    fresh_kernel.twice(1.0)
-    assert not commands._cold(fresh_kernel.twice)
-    assert numba
-    from ejnea_cli.core import compiled
-    monkeypatch.setattr(compiled, "AHEAD_OF_TIME", False)
-    monkeypatch.setattr(commands, "_cold", lambda kernel: True)
-    r = cli("simulate", PLANAR, PLANAR_TRAJ, "-o", tmp_path / "s.csv")
-    assert r.exit_code == 0
-    assert r.stderr.startswith("compiling the control kernels, once (")
-
-
 def _on_a_terminal(args):
     """(the finished process, what it wrote to stderr) of `ejnea ARGS` whose stderr is a
     pseudo-terminal."""
@@ -296,23 +273,6 @@ def test_progress_bar_on_a_terminal_only(tmp_path):
 
 
 # ---- the README ------------------------------------------------------------------------
-
-def test_readme_control_section_runs_as_written(tmp_path):
-    """Every bash block of the README's Control section, in a copy of the bundled specs
-    (`ejnea` run as `python -m ejnea_cli`): each succeeds, and prints the lines that its
-    comments quote."""
-    section = readme_section("Control: `ejnea track` and `ejnea simulate`")
-    blocks = re.findall(r"```bash\n(.*?)```", section, re.S)
-    assert len(blocks) == 2
-    run = readme_shell(tmp_path)
-    for code in blocks:
-        r = run(code)
-        assert r.returncode == 0, f"{code}\n{r.stdout}\n{r.stderr}"
-        quoted = [line[2:] for line in code.splitlines() if line.startswith("# ")]
-        printed = (r.stdout + r.stderr).splitlines()
-        for line in quoted:
-            assert line in printed, (line, printed)
-
 
 def test_a_long_feedforward_shows_its_progress_on_a_terminal_only(tmp_path):
     """More than ten chunks of samples: a bar on a terminal's stderr, nothing in a pipe."""

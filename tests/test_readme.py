@@ -11,7 +11,10 @@ How each block is run (its fence's language):
   `ejnea validate`.
 - `text`: a synopsis or an illustration, not run.
 - An indented block (four spaces) is what a command prints: every one of its lines must
-  be a line that the blocks run before it printed.
+  be a line that the blocks run before it printed.  So is a comment line of its own in a
+  bash block that starts `# wrote `, `# error: ` or `# warning: `: a line that its block
+  printed (on stdout or stderr).  In either, `< X` stands for a number printed there that
+  is at most X: a figure at the level of rounding, which differs from machine to machine.
 - An HTML comment right before a block, `<!-- readme-test: skip (REASON) -->`, keeps the
   block from being run; the reason is required and the skipped blocks are listed below
   (SKIPPED).  `<!-- readme-test: ci (...) -->` marks the Quick start: .ci/run runs those
@@ -28,7 +31,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import ROOT
+from conftest import ROOT, shown
 
 README = ROOT / "README.md"
 MARKER = re.compile(r"<!-- readme-test: (skip|ci) \((.+)\) -->")
@@ -107,6 +110,10 @@ def test_every_readme_block_runs_as_written(tmp_path):
         assert r.returncode == 0, f"{what} failed ({r.returncode}):\n{script}\n{r.stdout}\n{r.stderr}"
         assert "Traceback" not in r.stderr, r.stderr
         printed.extend(r.stdout.splitlines())
+        said = r.stdout.splitlines() + r.stderr.splitlines()
+        for line in script.splitlines():
+            if line.startswith(("# wrote ", "# error: ", "# warning: ")):
+                assert shown(line[2:], said), f"{what}: the block did not print\n{line[2:]}"
 
     ran = 0
     for kind, lang, body, marker, reason, line in blocks(README.read_text()):
@@ -126,7 +133,7 @@ def test_every_readme_block_runs_as_written(tmp_path):
             continue
         if kind == "indented":
             for out in body.splitlines():
-                assert out in printed, f"{what}: no command above printed\n{out}"
+                assert shown(out, printed), f"{what}: no command above printed\n{out}"
             continue
         if lang in ("bash", "sh"):
             sh(body, what)

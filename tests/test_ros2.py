@@ -6,7 +6,6 @@ input; batches; and the README's ROS 2 section, run as written."""
 import io
 import json
 import os
-import re
 import shutil
 from pathlib import Path
 
@@ -16,7 +15,7 @@ import yaml
 from click.testing import CliRunner
 
 import ejnea_cli
-from conftest import LWR, LWR_TRAJ, PLANAR, PLANAR_TRAJ, ROOT, readme_section, readme_shell
+from conftest import LWR, LWR_TRAJ, PLANAR, PLANAR_TRAJ, ROOT
 from ejnea_cli.app.cli import main
 from ejnea_cli.core.nominal import feedforward_chunks
 from ejnea_cli.core.registry import FEEDFORWARD
@@ -447,17 +446,3 @@ def test_bad_batch_profiles_are_one_line(tmp_path, manifest, args, code, message
     assert message in line, line
     assert not (tmp_path / "out").exists()
 
-
-# ---- the README ------------------------------------------------------------------------
-
-def test_readme_ros2_section_runs_as_written(tmp_path):
-    """Every code block of the README's ROS 2 section, in order, in a copy of the
-    repository's specs: the shell commands (`ejnea` run as `python -m ejnea_cli`, as the
-    other tests run it) and the Python that reads the bag back with rosbags."""
-    section = readme_section("ROS 2")
-    blocks = re.findall(r"```(\w+)\n(.*?)```", section, re.S)
-    assert [lang for lang, _ in blocks].count("python") >= 1 and blocks[0][0] == "bash"
-    run = readme_shell(tmp_path)
-    for lang, code in blocks:
-        r = run(code, lang)
-        assert r.returncode == 0, f"{lang} block failed:\n{code}\n{r.stdout}\n{r.stderr}"

@@ -1,10 +1,21 @@
 """Degree-7 trajectories against their defining conditions and closed forms."""
 import numpy as np
-import pytest
 
+from ejnea_cli.core.trajectory import FALL
 from ejnea_cli.io.specs import load_robot, load_trajectory
 
-from conftest import LWR, LWR_TRAJ, PLANAR, PLANAR_TRAJ
+from conftest import LWR, LWR_TRAJ, PLANAR_TRAJ
+
+EPS = np.finfo(float).eps
+
+
+def rounding(traj, k):
+    """What rounding may leave in the k-th derivative, per joint: its polynomial
+    h^-k sum_m m!/(m-k)! c_m u^(m-k) (u <= 1) is eight products summed, in any order and
+    with or without FMA, from coefficients solved with a backward-stable 4x4 solve, so
+    each term is off by a few eps of its size: 64 eps sum_m |m!/(m-k)! c_m| h^-k."""
+    h = np.diff(traj.times)[:, None]
+    return (64 * EPS * np.einsum("m,smn->sn", FALL[k], np.abs(traj.coeffs)) / h ** k).max(axis=0)
 
 
 def test_rest_to_rest_is_the_closed_form_septic():
@@ -17,10 +28,13 @@ def test_rest_to_rest_is_the_closed_form_septic():
     ds = (140 * u**3 - 420 * u**4 + 420 * u**5 - 140 * u**6) / 2.0
     qs = traj.evaluate(t)
     delta = np.array([1.0, 3.0])
-    np.testing.assert_allclose(qs[0], np.array([0.5, -1.0]) + s[:, None] * delta, atol=1e-14)
-    np.testing.assert_allclose(qs[1], ds[:, None] * delta, atol=1e-13)
+    for k, exact in enumerate((np.array([0.5, -1.0]) + s[:, None] * delta,
+                               ds[:, None] * delta)):   # the closed form, itself rounded
+        assert np.all(np.abs(qs[k] - exact) <= 2 * rounding(traj, k)), k
     # rest at both ends: zero velocity, acceleration and jerk
-    np.testing.assert_allclose(traj.evaluate([0.0, 2.0])[1:4], 0.0, atol=1e-12)
+    ends = traj.evaluate([0.0, 2.0])
+    for k in (1, 2, 3):
+        assert np.all(np.abs(ends[k]) <= rounding(traj, k)), (k, ends[k])
     # peak speed 35/16 |delta| / T at mid-time
     np.testing.assert_allclose(np.abs(qs[1]).max(axis=0), 35 / 16 * delta / 2.0, rtol=1e-12)
 

@@ -386,34 +386,6 @@ def _warn_fast_mode(plant, traj, h, control_period, controller):
                    err=True)
 
 
-CONTROL_KERNELS = ("rk4_kernel", "crba_kernel", "ejnea_kernel", "tau_e_kernel", "motor_kernel",
-                   "spring_kernel")       # what `track` and `simulate` call
-
-
-def _announce_compiles(what, names):
-    """One line on stderr when the kernels `names` of `core.compiled` run just in time and
-    some has no compiled version cached on disk yet (its first call compiles it)."""
-    from ..core import compiled
-    if compiled.AHEAD_OF_TIME:
-        return
-    if any(_cold(getattr(compiled, n)) for n in names):
-        click.echo(f"compiling {what}, once (a minute or more; `pip install` builds them "
-                   "ahead of time where it can)...", err=True)
-
-
-def _cold(kernel) -> bool:
-    """Whether numba will compile `kernel` on its first call: no version in memory and no
-    cache index on disk newer than its source."""
-    try:
-        if kernel.signatures:
-            return False
-        index = kernel._cache._cache_file._index_path
-        return not (os.path.exists(index) and os.path.getmtime(index) >=
-                    os.path.getmtime(kernel.py_func.__code__.co_filename))
-    except (AttributeError, OSError):
-        return True
-
-
 @contextmanager
 def _progress(label, total, more_than=STEPS_PER_CALL):
     """A `progress(done, total)` that draws a bar on stderr, or None: on a terminal only,
@@ -436,7 +408,6 @@ def _simulated(command, output, fmt, rob, traj, plant_rob, inputs, extra, keep_p
     """Run and write the simulation (`run` with `kw`); on divergence write the finite part
     if asked and exit with status DIVERGED, saying where, in the trajectory's unit."""
     h, per_sample, _ = integration_plan(traj, kw.get("control_period"), kw["max_step"])
-    _announce_compiles("the control kernels", CONTROL_KERNELS)
     try:
         with _progress(command, (traj.num_samples - 1) * per_sample) as progress:
             res = run(rob, traj, plant=plant_rob, progress=progress, **kw)

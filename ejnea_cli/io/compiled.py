@@ -1,11 +1,6 @@
-"""The compiled kernels of the io layer, by name: from the ahead-of-time build when the
-package was installed with it, else numba's just-in-time build of `kernels` (see
-`ejnea_cli.core.compiled`).  Both release the GIL."""
-from ..core.compiled import AHEAD_OF_TIME
+"""The compiled kernels of the io layer, by name (see `ejnea_cli.core.compiled`)."""
+from ..build import kernels
+from ..exports import KERNELS
 
-if AHEAD_OF_TIME:
-    from .._aot import format_kernel, scatter_records
-else:
-    from .kernels import format_kernel, scatter_records
-
-__all__ = ["format_kernel", "scatter_records"]
+__all__ = [name for name, (module, _, _) in KERNELS.items() if module.startswith("io.")]
+globals().update({name: kernels()[0][name] for name in __all__})

@@ -1,0 +1,295 @@
+"""The build of the kernels (`ejnea_cli.build`): what runs is what the source says.
+
+A build is named by a fingerprint of every file the kernels are compiled from; an
+edited source gets a build of its own, and a module of another build is refused.  The
+cheap `io` part is built here (a few seconds) in copies of the package; the whole build
+is what the rest of the suite runs on.
+"""
+import ast
+import os
+import shutil
+import subprocess
+import sys
+import threading
+
+import numpy as np
+import pytest
+
+from conftest import LWR, ROOT
+from ejnea_cli import build
+from ejnea_cli.core import compiled, kernels
+
+PACKAGE = ROOT / "ejnea_cli"
+
+
+def _kernel_modules():
+    return sorted({module for module, _, _ in build.KERNELS.values()})
+
+
+def test_the_sources_are_every_file_the_kernels_are_compiled_from():
+    """SOURCES: the kernel modules, and every ejnea_cli module they import (a file left
+    out would be edited without the build noticing), read from the imports themselves;
+    the package's __init__ files, also imported, define no compiled code."""
+    seen, todo = set(), [m.replace(".", "/") + ".py" for m in _kernel_modules()]
+    while todo:
+        name = todo.pop()
+        if name in seen:
+            continue
+        seen.add(name)
+        for node in ast.walk(ast.parse((PACKAGE / name).read_text())):
+            if isinstance(node, ast.ImportFrom) and node.level:
+                base = name.split("/")[:-1][:len(name.split("/")) - node.level]
+                target = "/".join(base + (node.module or "").split("."))
+                todo.append(target + ".py")
+    assert seen | {"exports.py"} == set(build.SOURCES)
+    for init in PACKAGE.rglob("__init__.py"):
+        assert "njit" not in init.read_text(), init
+
+
+def test_the_fingerprint_changes_with_each_source_and_the_target(tmp_path):
+    copy = tmp_path / "ejnea_cli"
+    shutil.copytree(PACKAGE, copy)
+    before = build.fingerprint(copy)
+    assert before == build.fingerprint(PACKAGE)       # contents, not places
+    for name in build.SOURCES:
+        text = (copy / name).read_bytes()
+        (copy / name).write_bytes(text.replace(b"\n", b"\n ", 1))
+        assert build.fingerprint(copy) != before, name
+        (copy / name).write_bytes(text)
+    assert build.fingerprint(copy) == before
+    assert build.fingerprint(copy, cpu="generic") != build.fingerprint(copy, cpu="host")
+    for name in ("core/engine.py", "build.py"):        # no kernel in them
+        (copy / name).write_text("# not a kernel source\n")
+        assert build.fingerprint(copy) == before
+
+
+BUILD_IO = r"""
+import sys
+from pathlib import Path
+from ejnea_cli import build
+package, cache = Path(sys.argv[1]), Path(sys.argv[2])
+key = build.fingerprint(package)
+build.build(key, cache / key, parts=("io",), package=package)
+build.load_built(cache / key, key, parts=("io",))
+print(key)
+"""
+
+
+def _build_io(copy, cache):
+    """Build the io part of the package at `copy` in `cache`, in a fresh process that
+    imports that package: (fingerprint, what it said on stderr)."""
+    p = subprocess.run([sys.executable, "-c", BUILD_IO, str(copy), str(cache)],
+                       cwd=copy.parent, capture_output=True, text=True, timeout=300,
+                       env={**os.environ, "PYTHONPATH": str(copy.parent)})
+    assert p.returncode == 0, p.stderr
+    return p.stdout.strip(), p.stderr
+
+
+def test_an_edited_kernel_is_compiled_anew_and_the_old_build_refused(tmp_path):
+    """Build the io part of a copy of the package; edit its kernel (the decimal point
+    becomes a comma): the edited source has another fingerprint, so it is built anew in
+    a directory of its own, and the old module put in the new one's place is refused
+    (it carries the old fingerprint)."""
+    copy, cache = tmp_path / "src" / "ejnea_cli", tmp_path / "cache"
+    shutil.copytree(PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    key, said = _build_io(copy, cache)
+    lines = said.strip().splitlines()          # in a pipe: a line as it starts and ends
+    assert len(lines) == 2, said
+    assert lines[0].startswith("ejnea: compiling its kernels for this machine, once (about")
+    assert lines[1].startswith("ejnea: kernels compiled in ")
+    old = build.module_path(cache / key, "io")
+    assert old.is_file()
+
+    source = copy / "io" / "kernels.py"
+    assert '"0.-+e"' in source.read_text()
+    source.write_text(source.read_text().replace('"0.-+e"', '"0,-+e"'))
+    new_key, said = _build_io(copy, cache)
+    assert new_key != key and "compiling its kernels" in said
+    assert build.module_path(cache / new_key, "io").is_file() and old.is_file()
+
+    shutil.copy(old, build.module_path(cache / new_key, "io"))
+    with pytest.raises(ImportError, match="of another build"):
+        build.load_built(cache / new_key, new_key, ("io",))
+
+
+def test_on_a_terminal_the_build_shows_its_progress(tmp_path):
+    """On a terminal the notice is one line redrawn with the kernels done and the time."""
+    import pty
+    copy, cache = tmp_path / "src" / "ejnea_cli", tmp_path / "cache"
+    shutil.copytree(PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    master, slave = pty.openpty()
+    p = subprocess.run([sys.executable, "-c", BUILD_IO, str(copy), str(cache)],
+                       cwd=copy.parent, stderr=slave, stdout=subprocess.PIPE, timeout=300,
+                       env={**os.environ, "PYTHONPATH": str(copy.parent)})
+    os.close(slave)
+    seen = b""
+    while True:
+        try:
+            chunk = os.read(master, 65536)
+        except OSError:              # the other side is closed: all read
+            break
+        if not chunk:
+            break
+        seen += chunk
+    os.close(master)
+    assert p.returncode == 0
+    text = seen.decode().replace("\r\n", "\n")
+    redraw = "\r\x1b[K"
+    assert f"{redraw}ejnea: compiling its kernels for this machine, once: 2 of 2 done, " in text
+    assert text.rstrip().split("\n")[-1].startswith(f"{redraw}ejnea: kernels compiled in ")
+
+
+def test_the_edit_takes_effect_in_what_the_package_writes(tmp_path):
+    """The edited io kernel of a copy, through the package's own writer: `kernels()`
+    with EJNEA_JIT (numba compiles just that kernel, seconds) against the built
+    original, which formats with a point."""
+    copy = tmp_path / "src" / "ejnea_cli"
+    shutil.copytree(PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    source = copy / "io" / "kernels.py"
+    source.write_text(source.read_text().replace('"0.-+e"', '"0,-+e"'))
+    write = ("import numpy as np; from ejnea_cli.io.results import format_bytes; "
+             "print(format_bytes(np.array([[0.5, -2.25]]), ['', ';', '']).decode())")
+    env = {**os.environ, "EJNEA_JIT": "1", "EJNEA_CACHE_DIR": str(tmp_path / "cache"),
+           "PYTHONPATH": str(copy.parent)}
+    edited = subprocess.run([sys.executable, "-c", write], cwd=tmp_path, env=env,
+                            capture_output=True, text=True, timeout=300)
+    assert edited.returncode == 0, edited.stderr
+    assert edited.stdout.strip() == "0,5;-2,25"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env.pop("EJNEA_JIT", None)
+    original = subprocess.run([sys.executable, "-c", write], cwd=tmp_path, env=env,
+                              capture_output=True, text=True, timeout=600)
+    assert original.returncode == 0, original.stderr
+    assert original.stdout.strip() == "0.5;-2.25"
+
+
+def test_no_cache_to_write_means_the_just_in_time_kernels_said_once(tmp_path):
+    """A cache that cannot be created (under a regular file): one line says why and that
+    numba compiles the kernels instead; they give the same numbers."""
+    (tmp_path / "file").write_text("")
+    code = ("import numpy as np; from ejnea_cli.core import compiled; "
+            "from ejnea_cli.core.model import Robot; "
+            "print(compiled.AHEAD_OF_TIME, type(compiled.ldl_kernel).__name__)")
+    env = {**os.environ, "EJNEA_CACHE_DIR": str(tmp_path / "file" / "cache"),
+           "PYTHONPATH": str(ROOT)}
+    env.pop("EJNEA_JIT", None)
+    p = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env,
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.split() == ["False", "CPUDispatcher"]
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and "could not be compiled ahead of time (cannot write to its " \
+        "cache" in lines[0] and "numba compiles each kernel just in time" in lines[0], p.stderr
+
+
+def test_the_built_kernels_equal_the_just_in_time_ones(rng):
+    """The build (pycc, with the GIL flags of `_gil_as_declared`) against numba's JIT of
+    the same source, on the kernels that the JIT compiles in seconds; the rest of the
+    suite checks every kernel of the build against independent computations."""
+    if not compiled.AHEAD_OF_TIME:
+        pytest.skip("the kernels run just in time here")
+    from conftest import random_robot
+    from ejnea_cli.core import control_kernels
+    for N in (3, 7):
+        r = random_robot(rng, N).replace(spring=np.abs(rng.normal(size=(N, 2))) * 1e3,
+                                         F=rng.uniform(0, 1, N))
+        x = [rng.uniform(-1, 1, (17, N)) for _ in range(6)]
+        a, b = np.empty((5, 17, N)), np.empty((5, 17, N))
+        compiled.motor_kernel(r.model, *x, a)
+        kernels.motor_kernel(r.model, *x, b)
+        assert np.array_equal(a, b)
+        a, b = np.empty((17, N)), np.empty((17, N))
+        compiled.spring_kernel(r.model, x[0], a)
+        kernels.spring_kernel(r.model, x[0], b)
+        assert np.array_equal(a, b)
+        A = rng.normal(size=(4, N, N))
+        A = np.ascontiguousarray(A @ A.transpose(0, 2, 1) + N * np.eye(N))
+        L1, D1, L2, D2 = (np.empty((4, N, N)), np.empty((4, N)), np.empty((4, N, N)),
+                          np.empty((4, N)))
+        compiled.ldl_kernel(A, L1, D1)
+        control_kernels.ldl_kernel(A, L2, D2)
+        assert np.array_equal(L1, L2) and np.array_equal(D1, D2)
+
+
+COLD_COMMAND = r"""
+import sys
+from ejnea_cli.app.cli import main
+sys.argv = ["ejnea", "feedforward", sys.argv[1], sys.argv[2], "-o", sys.argv[3]]
+try:
+    main()
+except SystemExit as e:
+    assert not e.code, e.code
+print("numba loaded" if "numba" in sys.modules else "numba not loaded")
+"""
+
+
+def _fresh(code, *args, **kw):
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env.pop("EJNEA_JIT", None)
+    return subprocess.run([sys.executable, "-c", code, *map(str, args)], env=env,
+                          capture_output=True, text=True, timeout=600, **kw)
+
+
+def test_a_short_feedforward_runs_without_loading_numba(tmp_path):
+    """The point of the build: `ejnea feedforward` on the bundled example, in a fresh
+    Python, never imports numba (whose start-up is ~0.5 s)."""
+    from conftest import LWR_TRAJ
+    if not compiled.AHEAD_OF_TIME:
+        pytest.skip("the kernels run just in time here")
+    p = _fresh(COLD_COMMAND, LWR, LWR_TRAJ, tmp_path / "o.csv", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.strip().endswith("numba not loaded"), p.stdout
+
+
+FRESH_BATCH = r"""
+import sys
+import numpy as np
+import ejnea_cli as ej
+from ejnea_cli.core import cores
+robot = ej.load_robot(sys.argv[1])
+qs = np.random.default_rng(0).uniform(-1, 1, (5, 4001, robot.N))
+tau = ej.ejnea(robot, *qs)
+print("numba" in sys.modules, bool(cores._POOL) or cores.CORES == 1)
+"""
+
+
+def test_a_fresh_process_spreads_a_batch_over_the_cores_without_numba(tmp_path):
+    """In a Python that imports only ejnea_cli, a batch of 4001 samples runs on the
+    thread pool (the built kernels release the GIL), and numba is never loaded."""
+    if not compiled.AHEAD_OF_TIME:
+        pytest.skip("the kernels run just in time here")
+    p = _fresh(FRESH_BATCH, LWR, cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.split() == ["False", "True"], p.stdout
+
+
+def _main_thread_progress_during(call) -> int:
+    """How many times this thread got the GIL back while `call` ran in another one."""
+    started, done, count = threading.Event(), threading.Event(), 0
+
+    def work():
+        started.set()
+        call()
+        done.set()
+    worker = threading.Thread(target=work)
+    worker.start()
+    started.wait()
+    while not done.is_set():
+        count += 1
+    worker.join()
+    return count
+
+
+def test_a_batch_kernel_releases_the_gil():
+    """A batch kernel (@njit(nogil=True)) lets other threads run while it works, in the
+    build as in numba's JIT (`build._gil_as_declared` compiles each kernel as its
+    decorator says): the main thread counts while the other computes."""
+    import ejnea_cli as ej
+    from ejnea_cli.core.engine import tip_wrench_in_last_joint
+    robot = ej.load_robot(LWR)
+    wrench = tip_wrench_in_last_joint(robot, None)
+    qs = np.random.default_rng(0).uniform(-1, 1, (5, 400000, 7))
+    tau = np.empty((400000, 7))
+    assert kernels.ejnea_kernel.targetoptions.get("nogil")
+    assert _main_thread_progress_during(
+        lambda: compiled.ejnea_kernel(robot.model, wrench, *qs, tau)) > 500000
