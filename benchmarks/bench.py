@@ -143,7 +143,7 @@ def api_against_pinocchio(robot, T=4001, rounds=61) -> list:
     fig = fresh_api(T, rounds)
     ours, theirs = fig["ejnea"], fig["pinocchio"]
     if fig["numba loaded"]:
-        print("  note: the fresh process loaded numba (no ahead-of-time build installed)")
+        print("  note: the fresh process loaded numba (the kernels ran just in time)")
     names = [("ejnea, batched T = %d, per sample" % T, "batched", 0.8),
              ("ejnea, one sample", "one", 2.5),
              ("control step (CRBA + LDL^T + EJNEA_2^* + EJNEA_3^* + EJNEA)", "step", 5.0)]
@@ -219,10 +219,11 @@ print(time.perf_counter() - t0)
 
 
 def first_run_compile():
-    """numba's first-run compilation of the kernels the API uses (parallel, serial,
-    single sample, control step), timed with an empty cache in a child process."""
+    """The first use on a machine: the kernels' build (all parts, in parallel) and the
+    API's first calls (parallel, serial, single sample, control step), timed with an
+    empty cache in a child process."""
     with tempfile.TemporaryDirectory() as d:
-        env = dict(os.environ, NUMBA_CACHE_DIR=d)
+        env = dict(os.environ, EJNEA_CACHE_DIR=d)
         p = subprocess.run([sys.executable, "-c", FIRST_RUN % str(LWR)], env=env, check=True,
                            capture_output=True, text=True)
     return float(p.stdout.strip())
@@ -256,10 +257,10 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="skip the 1-hour runs")
     args = ap.parse_args()
-    from ejnea_cli.core.compiled import AHEAD_OF_TIME
+    from ejnea_cli.core.compiled import AHEAD_OF_TIME, FINGERPRINT
     print(f"ejnea {ej.__version__} benchmark: {os.cpu_count()} cores, "
-          f"{time.strftime('%Y-%m-%d')}; kernels compiled ahead of time at install: "
-          f"{'yes' if AHEAD_OF_TIME else 'no (pip install . builds them)'}")
+          f"{time.strftime('%Y-%m-%d')}; kernels: "
+          f"{f'built ahead of time for this machine ({FINGERPRINT})' if AHEAD_OF_TIME else 'just in time (EJNEA_JIT, or no build could be made)'}")
     robot = ej.load_robot(LWR)
     print("\nThe API in a fresh process (imports only ejnea_cli) against Pinocchio's rnea, "
           "LWR (N = 7), us; medians of 61 alternating rounds:")
@@ -282,8 +283,8 @@ def main():
     for k, v in command_times().items():
         print(f"  {k:55s} {v:8.3f}")
     if not args.quick:
-        print(f"\nFirst run of the API in a fresh process, cold numba cache: "
-              f"{first_run_compile():.1f} s (the ahead-of-time build needs no compiling)")
+        print(f"\nFirst run of the API on a machine (empty cache: the kernels' build, then "
+              f"the first calls): {first_run_compile():.1f} s")
         engine, rows = long_runs()
         print(f"\nLong runs: 1 h at 1 kHz = 3.6e6 samples x 7 joints (engine alone ~{engine:.1f} s):")
         for fmt, wall, peak, size in rows:

@@ -28,11 +28,7 @@ import importlib.machinery
 import importlib.util
 import os
 import platform
-import shutil
-import subprocess
 import sys
-import tempfile
-import time
 from pathlib import Path
 
 from .exports import KERNELS, PARTS, module_file
@@ -70,12 +66,18 @@ def _host_cpu() -> str:
 
 
 def _version(name) -> str:
-    """A distribution's version, without importing it (numba takes half a second)."""
+    """A distribution's version, without importing it (numba takes half a second): from
+    the name of its metadata directory beside it, else from importlib.metadata."""
+    spec = importlib.util.find_spec(name)
+    if spec and spec.origin:
+        site = Path(spec.origin).parent.parent
+        found = sorted(site.glob(f"{name}-*.dist-info"))
+        if len(found) == 1:
+            return found[0].name
     try:
         from importlib.metadata import version
         return version(name)
     except Exception:           # not installed as a distribution: named by its place
-        spec = importlib.util.find_spec(name)
         return str(spec.origin if spec else None)
 
 
@@ -204,6 +206,10 @@ def build(key: str, directory: Path, parts=PARTS, package: Path = PACKAGE):
 
 
 def _compile(key, directory, parts, package):
+    import shutil
+    import subprocess
+    import tempfile
+    import time
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else \
         os.cpu_count() or 1
     for stale in directory.parent.glob(f".build-{key}-*"):     # of builders that died
