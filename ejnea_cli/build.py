@@ -268,6 +268,23 @@ def _compile(key, directory, parts, package):
         if tty:
             print(file=sys.stderr)
     _say(f"kernels compiled in {time.monotonic() - start:.0f} s, kept in {directory}")
+    _prune(directory)
+
+
+KEEP = 8      # builds kept besides the newest (of other sources, CPUs or numba versions)
+
+
+def _prune(newest: Path):
+    """Remove all but the KEEP most recent other builds (~4 MB each): an edited kernel
+    makes a build of its own each time.  A process that has one loaded keeps it; a run
+    that wants a removed one builds it again."""
+    import shutil
+    builds = sorted((d for d in newest.parent.iterdir()
+                     if d.is_dir() and d != newest and not d.name.startswith(".")),
+                    key=lambda d: d.stat().st_mtime, reverse=True)
+    for old in builds[KEEP:]:
+        shutil.rmtree(old, ignore_errors=True)
+        old.with_name(old.name + ".lock").unlink(missing_ok=True)
 
 
 def _die_with_parent():

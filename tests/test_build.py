@@ -293,3 +293,20 @@ def test_a_batch_kernel_releases_the_gil():
     assert kernels.ejnea_kernel.targetoptions.get("nogil")
     assert _main_thread_progress_during(
         lambda: compiled.ejnea_kernel(robot.model, wrench, *qs, tau)) > 500000
+
+
+def test_old_builds_are_pruned_to_the_newest_few(tmp_path):
+    """Each edit of a kernel leaves a build: beyond KEEP others, the oldest go."""
+    import time
+    for k in range(build.KEEP + 3):
+        (tmp_path / f"{k:016x}").mkdir()
+        (tmp_path / f"{k:016x}.lock").write_text("")
+        os.utime(tmp_path / f"{k:016x}", (time.time() - 1000 + k, time.time() - 1000 + k))
+    newest = tmp_path / "ffffffffffffffff"
+    newest.mkdir()
+    (tmp_path / ".build-x").mkdir()                  # another's build in progress: kept
+    build._prune(newest)
+    kept = sorted(d.name for d in tmp_path.iterdir() if d.is_dir())
+    assert kept == [".build-x"] + [f"{k:016x}" for k in range(3, build.KEEP + 3)] + \
+        [newest.name]
+    assert not (tmp_path / f"{0:016x}.lock").exists()

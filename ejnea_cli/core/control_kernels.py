@@ -262,7 +262,7 @@ def _first_not_finite(arrays):
     return -1
 
 
-@njit(cache=True)         # one sample: keeps the GIL (see `ejnea_cli.aot`)
+@njit(cache=True)         # one sample: keeps the GIL (see `exports._gil_as_declared`)
 def link_acc_jerk_kernel(packed, wrench, q, dq, tau_e, dtau_e, ddq, d3q):
     """(14)-(15): the link acceleration and jerk, see `_link_acc_jerk`.  Returns -1, the
     index of the first of q, dq, tau_e, dtau_e that is not finite (then nothing is
@@ -316,7 +316,7 @@ def _link_acc_jerk(model, wrench, q, dq, tau_e, dtau_e, ddq, d3q, data):
     _ldl_solve(data.L, data.D, b, d3q)                      # (48), (50), (52)
 
 
-@njit(cache=True)         # one sample: keeps the GIL (see `ejnea_cli.aot`)
+@njit(cache=True)         # one sample: keeps the GIL (see `exports._gil_as_declared`)
 def fl_torque_kernel(packed, wrench, gains, q, dq, tau_e, dtau_e, qd, tau):
     """The feedback-linearizing torque, see `_fl_torque`.  Returns -1, the index of the
     first of q, dq, tau_e, dtau_e, qd that is not finite (then nothing is computed), or 5
@@ -353,7 +353,7 @@ def _fl_torque(model, wrench, gains, q, dq, tau_e, dtau_e, qd, tau, data):
 
 # ---- the plant (4a)-(4b) and its integration -------------------------------------------
 
-@njit(cache=True)         # one sample: keeps the GIL (see `ejnea_cli.aot`)
+@njit(cache=True)         # one sample: keeps the GIL (see `exports._gil_as_declared`)
 def plant_kernel(packed, wrench, x, tau, dx):
     """(4a)-(4b), see `_plant`.  Returns -1, or 0 when dx is not finite (finite inputs too
     large)."""

@@ -1,8 +1,8 @@
 """The compiled kernels of EJNEA (seed Sec. III), batched over samples, and of the motor
 side; those of the control (CRBA, LDL^T, control step, plant) are in `control_kernels`.
 
-These are the functions numba compiles.  `compiled` hands them out (ahead of time when
-the package is installed, else just in time); `engine` is their array API.
+These are the functions numba compiles.  `compiled` hands them out (built ahead of time
+on first use, see `ejnea_cli.build`, else just in time); `engine` is their array API.
 Every kernel takes the robot's constants whole, packed in one array (`model.pack`), and
 unpacks them once into a `Model` of named views (`unpack`); it trusts its inputs: shapes
 are checked once, where arrays come in.
@@ -760,7 +760,7 @@ def ejnea_kernel(packed, wrench, q, dq, ddq, d3q, d4q, tau):
     return _ejnea(unpack(packed), wrench, q, dq, ddq, d3q, d4q, tau, np.empty(_ejnea_words(T, N)))
 
 
-@njit(cache=True)         # one sample: keeps the GIL (see `ejnea_cli.aot`)
+@njit(cache=True)         # one sample: keeps the GIL (see `exports._gil_as_declared`)
 def ejnea_sample_kernel(packed, wrench, q, dq, ddq, d3q, d4q, tau):
     """`ejnea_kernel` for one sample: q .. d4q and tau (N,)."""
     q, dq, ddq, d3q, d4q, tau = borrow((q, dq, ddq, d3q, d4q, tau))

@@ -1,7 +1,7 @@
 """The compiled kernels of the io layer: float64 tables as text (the shortest round-trip
 digits in repr's layout), and the byte copies of MCAP message records.
 
-numba compiles them (ahead of time too, see `ejnea_cli.aot`; `compiled` hands them
+numba compiles them (ahead of time, see `ejnea_cli.build`; `compiled` hands them
 out).  Their Python API is `results.format_rows`, which writes each row of a (T, C)
 table as pieces[0] v0 pieces[1] ... v(C-1) pieces[C], every value as Python's repr would.
 
