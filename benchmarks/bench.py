@@ -144,7 +144,7 @@ def api_against_pinocchio(robot, T=4001, rounds=61) -> list:
     ours, theirs = fig["ejnea"], fig["pinocchio"]
     if fig["numba loaded"]:
         print("  note: the fresh process loaded numba (the kernels ran just in time)")
-    names = [("ejnea, batched T = %d, per sample" % T, "batched", 0.8),
+    names = [("ejnea, batched T = %d, per sample" % T, "batched", 0.5),
              ("ejnea, one sample", "one", 2.5),
              ("control step (CRBA + LDL^T + EJNEA_2^* + EJNEA_3^* + EJNEA)", "step", 5.0)]
     rows = []

@@ -1,4 +1,5 @@
 """Shared fixtures: the bundled specs and random robots for algorithm-vs-algorithm tests."""
+import os
 from pathlib import Path
 
 import numpy as np
@@ -7,6 +8,10 @@ import pytest
 from ejnea_cli.core.model import PRISMATIC, REVOLUTE, from_dh
 
 ROOT = Path(__file__).resolve().parents[1]
+# The processes the tests start (`python -m ejnea_cli`, the installed `ejnea` command) run
+# the tree's code too, installed or not, editable or not.
+os.environ["PYTHONPATH"] = os.pathsep.join([str(ROOT)] + [
+    p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p])
 
 LWR = ROOT / "robots" / "kuka_lwr.yaml"
 PLANAR = ROOT / "robots" / "planar_2r.yaml"

@@ -101,7 +101,6 @@ def test_every_readme_block_runs_as_written(tmp_path):
     fresh_checkout(tmp_path)
     env = dict(os.environ)
     env["PATH"] = os.path.dirname(sys.executable) + os.pathsep + env.get("PATH", "")
-    env.pop("PYTHONPATH", None)
     printed = []            # the lines every block run so far printed
 
     def sh(script, what):

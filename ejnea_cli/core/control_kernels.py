@@ -9,7 +9,7 @@ work once (`step_data`); the functions it calls borrow it (see `kernels.borrow`)
 control step or an RK4 step allocates nothing.  The parts of a control step are inlined
 by numba (inline="always"): a call counts a reference to each of the ~40 arrays of the
 Model and the StepData it is handed, on entry and on exit (a fifth of a control step's
-time went to those counts); the recursion `kernels._blocks` stays a call.  An inlined
+time went to those counts); the recursion `kernels._recursion` stays a call.  An inlined
 part borrows its caller's arrays, and a function must not borrow what it allocates, so
 a kernel hands its StepData to its parts through one call (`_fl_torque`, `_crba_each`,
 `_link_acc_jerk_call`, `_plant`).
@@ -21,7 +21,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from .kernels import (Data, _blocks, _entries, _finite, _motor, _rz_t, _spring, _tree,
+from .kernels import (Data, _recursion, _entries, _finite, _motor, _rz_t, _spring, _tree,
                       _tree_t, borrow, cos_sin, cut, cut_data, data_words, unpack)
 from .model import PRISMATIC
 from .registry import (MODE_OPEN_LOOP as OPEN_LOOP, MODE_PD as PD,
@@ -244,11 +244,11 @@ def _tau_e_one(model, wrench, P, data):
     P+3 columns of data.cols[0] (and data.trig of that q) into the first P+1 of
     data.outs[0]."""
     if P == 2:
-        _blocks(model, wrench, data.cols, 3, 1, data.outs, data.order3, data.trig)
+        _recursion(model, wrench, data.cols, 3, 1, data.outs, data.order3, data.trig)
     elif P == 1:
-        _blocks(model, wrench, data.cols, 2, 1, data.outs, data.order2, data.trig)
+        _recursion(model, wrench, data.cols, 2, 1, data.outs, data.order2, data.trig)
     else:
-        _blocks(model, wrench, data.cols, 1, 1, data.outs, data.order1, data.trig)
+        _recursion(model, wrench, data.cols, 1, 1, data.outs, data.order1, data.trig)
 
 
 @njit(cache=True, inline="always")

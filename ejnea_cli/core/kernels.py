@@ -38,18 +38,21 @@ work array that holds it):
 
 Equations and where they are (the table `EQUATIONS` below lists them all):
     (17)-(20)  w_i  = E_i w_{i-1} + theta_i' z;  al_i = E_i al_{i-1} + theta_i'' z
-                      + (E_i w_{i-1}) x theta_i' z                       `_blocks`
+                      + (E_i w_{i-1}) x theta_i' z                `_forward_step`
     (21), (23), (25)  a_i = E_i [a_{i-1} + al_{i-1} x r_i + w_{i-1} x (w_{i-1} x r_i)]
-                      + d_i'' z + 2 w_i x d_i' z                         `_blocks`
-    (22), (24), (26)  a_ci = a_i + al_i x p_ci + w_i x (w_i x p_ci)      `_blocks`
-    (27)-(29)  F_i = m_i a_ci                                            `_blocks`
-    (30)-(32)  N_i = I_i al_i + w_i x (I_i w_i)                          `_blocks`
-    (33)-(35)  f_i = E_{i+1}^T f_{i+1} + F_i                             `_blocks`
+                      + d_i'' z + 2 w_i x d_i' z                  `_forward_step`
+    (22), (24), (26)  a_ci = a_i + al_i x p_ci + w_i x (w_i x p_ci)
+                                                 `_set_com_acceleration`, `_forward_step`
+    (27)-(29)  F_i = m_i a_ci                                     `_forward_step`
+    (30)-(32)  N_i = I_i al_i + w_i x (I_i w_i)                   `_set_moment`, `_forward_step`
+    (33)-(35)  f_i = E_{i+1}^T f_{i+1} + F_i                      `_backward_step`
     (36)-(38)  n_i = E_{i+1}^T n_{i+1} + r_{i+1} x E_{i+1}^T f_{i+1} + p_ci x F_i + N_i
-    (39)-(41)  tau_e,i = n_i . z (revolute) | f_i . z (prismatic)        `_blocks`
+                                                                  `_backward_step`
+    (39)-(41)  tau_e,i = n_i . z (revolute) | f_i . z (prismatic) `_backward_step`
     (42)-(43)  theta_m'' = q'' + phi'';  tau = B theta_m'' + F theta_m' + tau_e   `_motor`
-    (44)       tau_d = EJNEA(q_d, ..., q_d'''')                          `ejnea_kernel`
-    (45)-(52)  the control step               `control_kernels._fl_torque`
+    (44)       tau_d = EJNEA(q_d, ..., q_d'''')                   `_ejnea`
+    (45)-(52)  the control step               `control_kernels._fl_torque` and its parts
+`_recursion` runs the forward step base to tip, then the backward step tip to base.
 
 (22) is read as corrected in the seed's errata (the transcription mixes in the jerk
 terms of (23)).  The seed's derived equations (19)-(20), (23)-(26), (28)-(29), (31)-(32),
@@ -71,34 +74,34 @@ from .model import PRISMATIC, Model
 
 # Where each of the seed's equations is computed: number -> (function, what).
 EQUATIONS = {
-    17: ("_blocks", "angular velocity w_i = E_i w_{i-1} + theta_i' z"),
-    18: ("_blocks", "angular acceleration al_i (order 0 of al; order 1 of w)"),
-    19: ("_blocks", "angular jerk: order 1 of al, order 2 of w"),
-    20: ("_blocks", "angular snap: order 2 of al"),
-    21: ("_blocks", "linear acceleration a_i (order 0 of a)"),
-    22: ("_blocks", "CoM acceleration a_ci (order 0 of F / m_i), as corrected"),
-    23: ("_blocks", "linear jerk: order 1 of a"),
-    24: ("_blocks", "CoM jerk: order 1 of F / m_i"),
-    25: ("_blocks", "linear snap: order 2 of a"),
-    26: ("_blocks", "CoM snap: order 2 of F / m_i"),
-    27: ("_blocks", "F_i = m_i a_ci (order 0 of F)"),
-    28: ("_blocks", "F_i': order 1 of F"),
-    29: ("_blocks", "F_i'': order 2 of F"),
-    30: ("_blocks", "N_i = I_i al_i + w_i x (I_i w_i) (order 0 of Nm)"),
-    31: ("_blocks", "N_i': order 1 of Nm"),
-    32: ("_blocks", "N_i'': order 2 of Nm"),
-    33: ("_blocks", "f_i = E_{i+1}^T f_{i+1} + F_i (order 0 of f)"),
-    34: ("_blocks", "f_i': order 1 of f"),
-    35: ("_blocks", "f_i'': order 2 of f"),
-    36: ("_blocks", "n_i = E^T n_{i+1} + r_{i+1} x E^T f_{i+1} + p_ci x F_i + N_i"),
-    37: ("_blocks", "n_i': order 1 of n"),
-    38: ("_blocks", "n_i'': order 2 of n"),
-    39: ("_blocks", "tau_e,i = z . n_i | z . f_i (order 0)"),
-    40: ("_blocks", "tau_e,i': order 1"),
-    41: ("_blocks", "tau_e,i'': order 2"),
+    17: ("_forward_step", "angular velocity w_i = E_i w_{i-1} + theta_i' z"),
+    18: ("_forward_step", "angular acceleration al_i (order 0 of al; order 1 of w)"),
+    19: ("_forward_step", "angular jerk: order 1 of al, order 2 of w"),
+    20: ("_forward_step", "angular snap: order 2 of al"),
+    21: ("_forward_step", "linear acceleration a_i (order 0 of a)"),
+    22: ("_forward_step", "CoM acceleration a_ci (order 0 of F / m_i), as corrected"),
+    23: ("_forward_step", "linear jerk: order 1 of a"),
+    24: ("_forward_step", "CoM jerk: order 1 of F / m_i"),
+    25: ("_forward_step", "linear snap: order 2 of a"),
+    26: ("_forward_step", "CoM snap: order 2 of F / m_i"),
+    27: ("_forward_step", "F_i = m_i a_ci (order 0 of F)"),
+    28: ("_forward_step", "F_i': order 1 of F"),
+    29: ("_forward_step", "F_i'': order 2 of F"),
+    30: ("_forward_step", "N_i = I_i al_i + w_i x (I_i w_i) (order 0 of Nm)"),
+    31: ("_forward_step", "N_i': order 1 of Nm"),
+    32: ("_forward_step", "N_i'': order 2 of Nm"),
+    33: ("_backward_step", "f_i = E_{i+1}^T f_{i+1} + F_i (order 0 of f)"),
+    34: ("_backward_step", "f_i': order 1 of f"),
+    35: ("_backward_step", "f_i'': order 2 of f"),
+    36: ("_backward_step", "n_i = E^T n_{i+1} + r_{i+1} x E^T f_{i+1} + p_ci x F_i + N_i"),
+    37: ("_backward_step", "n_i': order 1 of n"),
+    38: ("_backward_step", "n_i'': order 2 of n"),
+    39: ("_backward_step", "tau_e,i = z . n_i | z . f_i (order 0)"),
+    40: ("_backward_step", "tau_e,i': order 1"),
+    41: ("_backward_step", "tau_e,i'': order 2"),
     42: ("_motor", "theta_m'' = q'' + phi''  (phi'' = tau_e'' / K for a linear spring)"),
     43: ("_motor", "tau = B theta_m'' + F theta_m' + tau_e"),
-    44: ("ejnea_kernel", "tau_d = EJNEA(q_d, q_d', q_d'', q_d''', q_d'''')"),
+    44: ("_ejnea", "tau_d = EJNEA(q_d, q_d', q_d'', q_d''', q_d'''')"),
     45: ("_fl_torque", "tau = EJNEA(q, q', q'', q''', v)"),
     46: ("_link_acceleration", "A = M(q) by the CRBA, factored A = L D L^T"),
     47: ("_link_acceleration", "b1 = tau_e - n(q, q')"),
@@ -176,7 +179,7 @@ def borrow_as(typingctx, a, shape):
 
 class Data(NamedTuple):
     """The per-call work of the recursion for K orders in blocks of `lanes` samples
-    (`recursion_data`), which the caller allocates and `_blocks` borrows."""
+    (`recursion_data`), which the caller allocates and `_recursion` borrows."""
     S: np.ndarray      # (N+1, SEQUENCES, K, 3, lanes) the bodies' sequences, body 0 the base
     TD: np.ndarray     # (N, 2, K+2, lanes) theta, d of each joint and their derivatives
 
@@ -273,6 +276,10 @@ def _rz(c, s, y0, y1):
 
 
 # ---- operations on derivative sequences (K orders, L lanes) ---------------------------
+# Names say the effect: `_set_X(..., out)` assigns X to out (every order, every lane),
+# `_add_X(..., out)` adds X to it, `_scale(x, m)` multiplies x in place; the output is
+# always the argument after the inputs.  Products of sequences follow Leibniz.
+#
 # The helpers that loop over lanes are inlined by numba (inline="always"), not by LLVM
 # (forceinline): numba compiles and optimises a function on its own, where its arrays
 # might overlap, so a helper inlined later keeps the scalar lane loops it was compiled
@@ -280,7 +287,7 @@ def _rz(c, s, y0, y1):
 # vectorise (the batched recursion takes 30 % less time).
 
 @njit(cache=True, inline="always")
-def _to_child(R, cs, x, out, K, L):
+def _set_to_child(R, cs, x, out, K, L):
     """out = E x, E = Rz(theta)^T R^T; cs (K, 3, lanes): cos theta, sin theta and their
     derivatives in components 0 and 1."""
     R = _entries(R)
@@ -299,7 +306,7 @@ def _to_child(R, cs, x, out, K, L):
 
 
 @njit(cache=True, inline="always")
-def _to_parent(R, cs, x, out, K, L):
+def _set_to_parent(R, cs, x, out, K, L):
     """out = E^T x = R Rz(theta) x."""
     R = _entries(R)
     for l in range(L):
@@ -314,7 +321,7 @@ def _to_parent(R, cs, x, out, K, L):
 
 
 @njit(cache=True, inline="always")
-def _cross(a, b, out, K, L):
+def _add_cross(a, b, out, K, L):
     """out += a x b (Leibniz)."""
     for l in range(L):
         for k in range(K):
@@ -331,7 +338,7 @@ def _cross(a, b, out, K, L):
 
 
 @njit(cache=True, inline="always")
-def _cross_c(a, c, out, K, L, sign):
+def _add_cross_const(a, c, out, K, L, sign):
     """out += sign * a x c, c a constant vector (sign = -1: out += c x a)."""
     c0, c1, c2 = sign * c[0], sign * c[1], sign * c[2]
     for l in range(L):
@@ -343,7 +350,7 @@ def _cross_c(a, c, out, K, L, sign):
 
 
 @njit(cache=True, inline="always")
-def _joint_rates(w, al, a, th, d, K, L):
+def _add_joint_rates(w, al, a, th, d, K, L):
     """The joint's own terms: w += theta' z (17); al += theta'' z + w x theta' z (18),
     w being already E w_{i-1} + theta' z, so that w x theta' z = (E w_{i-1}) x theta' z;
     a += d'' z + 2 w x d' z (21).  th, d: theta, d and their derivatives (K+2, lanes)."""
@@ -362,7 +369,7 @@ def _joint_rates(w, al, a, th, d, K, L):
 
 
 @njit(cache=True, inline="always")
-def _times(I, x, out, K, L):
+def _set_times(I, x, out, K, L):
     """out = I x, I a constant 3x3."""
     I = _entries(I)
     for l in range(L):
@@ -380,7 +387,7 @@ def _scale(x, m, K, L):
 
 
 @njit(cache=True, inline="always")
-def _copy(x, out, K, L):
+def _set_copy(x, out, K, L):
     for l in range(L):
         for k in range(K):
             for e in range(3):
@@ -397,7 +404,7 @@ def _add(x, out, K, L):
 
 
 @njit(cache=True, inline="always")
-def _constant(out, v, K, L, sign):
+def _set_constant(out, v, K, L, sign):
     """out = sign (v, 0, 0, ...), the sequence of a constant vector."""
     for l in range(L):
         for k in range(K):
@@ -406,7 +413,7 @@ def _constant(out, v, K, L, sign):
 
 
 @njit(cache=True, inline="always")
-def _zero(out, K, L):
+def _set_zero(out, K, L):
     for l in range(L):
         for k in range(K):
             for e in range(3):
@@ -485,7 +492,7 @@ def _joint_motion(prismatic, Q, lo, i, qd, cs, K, L, trig):
     """theta^(k) (revolute) or d^(k) (prismatic) of joint i into qd (2, K+2, lanes), the
     other zero; cos theta, sin theta and their derivatives into components 0 and 1 of cs
     (K, 3, lanes), cos and sin theta themselves from trig[i] when the caller has them
-    (see `_blocks`)."""
+    (see `_recursion`)."""
     for l in range(L):
         for m in range(2):
             for k in range(K + 2):
@@ -512,7 +519,7 @@ def _joint_motion(prismatic, Q, lo, i, qd, cs, K, L, trig):
 
 @njit(cache=True)
 def recursion_data(N, K, lanes) -> Data:
-    """The work arrays of `_blocks` for N bodies, K orders, `lanes` samples a block."""
+    """The work arrays of `_recursion` for N bodies, K orders, `lanes` samples a block."""
     return Data(np.empty((N + 1, SEQUENCES, K, 3, lanes)), np.empty((N, 2, K + 2, lanes)))
 
 
@@ -542,104 +549,137 @@ def cut_data(work, o, N, K, lanes):
     return Data(S, TD), o
 
 
+@njit(cache=True, inline="always")
+def _set_origin_acceleration_seen_from_parent(a_p, al_p, w_p, r, prismatic, p_tree, out, t,
+                                              K, L):
+    """out = a_{i-1} + al_{i-1} x r_i + w_{i-1} x (w_{i-1} x r_i): the parent's side of
+    (21), (23), (25), before the rotation into body i; t is scratch."""
+    _set_zero(t, K, L)
+    _set_copy(a_p, out, K, L)
+    if prismatic:                                   # r_i = p_tree + d_i R_tree z moves
+        _add_cross(w_p, r, t, K, L)
+        _add_cross(al_p, r, out, K, L)
+    else:
+        _add_cross_const(w_p, p_tree, t, K, L, 1.0)
+        _add_cross_const(al_p, p_tree, out, K, L, 1.0)
+    _add_cross(w_p, t, out, K, L)
+
+
+@njit(cache=True, inline="always")
+def _set_com_acceleration(a, al, w, com, out, t, K, L):
+    """out = a_ci = a_i + al_i x p_ci + w_i x (w_i x p_ci); t is scratch."""
+    _set_zero(t, K, L)
+    _add_cross_const(w, com, t, K, L, 1.0)
+    _set_copy(a, out, K, L)
+    _add_cross_const(al, com, out, K, L, 1.0)
+    _add_cross(w, t, out, K, L)
+
+
+@njit(cache=True, inline="always")
+def _set_moment(inertia, al, w, out, t, K, L):
+    """out = N_i = I_i al_i + w_i x (I_i w_i); t is scratch."""
+    _set_times(inertia, al, out, K, L)
+    _set_times(inertia, w, t, K, L)
+    _add_cross(w, t, out, K, L)
+
+
+@njit(cache=True, inline="always")
+def _forward_step(model, i, S, TD, K, L):
+    """Body i+1 (moved by joint i) from body i, its parent: velocities, accelerations and
+    the inertial force and moment (17)-(32), every order at once."""
+    th, d, cs = TD[i, 0], TD[i, 1], S[i + 1, CS]
+    w_p, al_p, a_p = S[i, W], S[i, AL], S[i, A]                         # the parent
+    w, al, a, r = S[i + 1, W], S[i + 1, AL], S[i + 1, A], S[i + 1, R]
+    F_i, N_i, t1, t2 = S[i + 1, FM], S[i + 1, NM], S[i + 1, T1], S[i + 1, T2]
+    R_tree = model.R_tree[i]
+    prismatic = model.jtype[i] == PRISMATIC
+    if prismatic:                                   # r_i = p_tree + d_i R_tree z
+        for e in range(3):
+            rz, pe = R_tree[e, 2], model.p_tree[i, e]
+            for l in range(L):
+                for k in range(K):
+                    r[k, e, l] = rz * d[k, l] + (pe if k == 0 else 0.0)
+    _set_origin_acceleration_seen_from_parent(a_p, al_p, w_p, r, prismatic, model.p_tree[i],
+                                              t2, t1, K, L)
+    _set_to_child(R_tree, cs, t2, a, K, L)          # a_i = E_i (...)        (21), (23), (25)
+    _set_to_child(R_tree, cs, w_p, w, K, L)         # w_i = E_i w_{i-1}      (17)-(19)
+    _set_to_child(R_tree, cs, al_p, al, K, L)       # al_i = E_i al_{i-1}    (18)-(20)
+    _add_joint_rates(w, al, a, th, d, K, L)   # + theta' z; theta'' z + w x theta' z; d'' z
+    #                                           + 2 w x d' z: (17)-(21), (23), (25)
+    _set_com_acceleration(a, al, w, model.com[i], F_i, t1, K, L)       # a_ci (22), (24), (26)
+    _scale(F_i, model.mass[i], K, L)                                  # F_i = m_i a_ci (27)-(29)
+    _set_moment(model.inertia[i], al, w, N_i, t1, K, L)   # N_i = I al + w x (I w) (30)-(32)
+
+
+@njit(cache=True, inline="always")
+def _backward_step(model, wrench, i, N, S, out, lo, K, L):
+    """The wrench (f_i, n_i) on body i+1 from body i, from the child's and the inertial
+    force and moment, and the joint's torque (33)-(41), every order at once."""
+    f, n, F_i, N_i = S[i + 1, FW], S[i + 1, NW], S[i + 1, FM], S[i + 1, NM]
+    if i == N - 1:              # f_{N+1}, n_{N+1}: what the tip exerts, in frame N
+        _set_constant(f, wrench[:3], K, L, 1.0)
+        _set_constant(n, wrench[3:], K, L, 1.0)
+    else:
+        cs, R_child = S[i + 2, CS], model.R_tree[i + 1]
+        _set_to_parent(R_child, cs, S[i + 2, FW], f, K, L)        # E^T f_{i+1}  (33)-(35)
+        _set_to_parent(R_child, cs, S[i + 2, NW], n, K, L)        # E^T n_{i+1}  (36)-(38)
+        if model.jtype[i + 1] == PRISMATIC:                      # + r_{i+1} x E^T f_{i+1}
+            _add_cross(S[i + 2, R], f, n, K, L)
+        else:
+            _add_cross_const(f, model.p_tree[i + 1], n, K, L, -1.0)
+    _add(F_i, f, K, L)                          # f_i = E^T f_{i+1} + F_i       (33)-(35)
+    _add(N_i, n, K, L)                          # n_i = ... + p_ci x F_i + N_i  (36)-(38)
+    _add_cross_const(F_i, model.com[i], n, K, L, -1.0)
+    side = f if model.jtype[i] == PRISMATIC else n
+    for k in range(K):
+        for l in range(L):
+            out[lo + l, i, k] = side[k, 2, l]      # tau_e = z . n | z . f      (39)-(41)
+
+
 @njit(cache=True)
-def _blocks(model, wrench, Q, K, lanes, out, data, trig):
+def _recursion(model, wrench, Q, K, lanes, out, data, trig):
     """tau_e and its derivatives up to order K-1 for every sample of Q (T, N, K+2: q and
     its derivatives) into out (T, N, K), in blocks of `lanes` samples, working in `data`
-    (`recursion_data(N, K, lanes)`).  trig: cos and sin theta of every joint (N, 2) when
-    the caller has them for its one sample (`control_kernels._trig`), else (0, 2).  K and
-    lanes are compile-time constants (numba compiles one version of each), and the work
-    arrays are taken in shapes made of them, so they have constant strides.
-
-    One loop over the bodies is the forward step (17)-(32), one the backward step
-    (33)-(41), over borrowed views of the work array taken by name (see `borrow`)."""
+    (`recursion_data(N, K, lanes)`): the forward step (17)-(32) base to tip, then the
+    backward step (33)-(41) tip to base.  trig: cos and sin theta of every joint (N, 2)
+    when the caller has them for its one sample (`control_kernels._trig`), else (0, 2).
+    K and lanes are compile-time constants (numba compiles one version of each), and the
+    work arrays are taken in shapes made of them, so they have constant strides; the
+    views of the work array are borrowed (see `borrow`)."""
     model, wrench, Q, out, trig = borrow((model, wrench, Q, out, trig))
     T, N = Q.shape[0], Q.shape[1]
     if data.S.size != (N + 1) * SEQUENCES * K * 3 * lanes:
         raise ValueError("recursion data of another shape")
-    jtype, R_tree, p_tree = model.jtype, model.R_tree, model.p_tree   # once, not in loops
-    mass, com, inertia = model.mass, model.com, model.inertia
     S = borrow_as(data.S, (N + 1, SEQUENCES, K, 3, lanes))  # the bodies' sequences, 0 the base
     TD = borrow_as(data.TD, (N, 2, K + 2, lanes))           # theta, d of each joint
-    f_tip, n_tip = wrench[:3], wrench[3:]
     for lo in range(0, T, lanes):
         L = 1 if lanes == 1 else min(lanes, T - lo)      # one lane: a constant, no loops
-        _zero(S[0, W], K, L)
-        _zero(S[0, AL], K, L)
-        _constant(S[0, A], model.gravity, K, L, -1.0)                    # a_0 = -g
+        _set_zero(S[0, W], K, L)
+        _set_zero(S[0, AL], K, L)
+        _set_constant(S[0, A], model.gravity, K, L, -1.0)                # a_0 = -g
         for i in range(N):
-            _joint_motion(jtype[i] == PRISMATIC, Q, lo, i, TD[i], S[i + 1, CS], K, L, trig)
-        # ---- the forward step, base to tip: body i+1 (joint i) from body i ----------------
+            _joint_motion(model.jtype[i] == PRISMATIC, Q, lo, i, TD[i], S[i + 1, CS], K, L,
+                          trig)
         for i in range(N):
-            th, d, cs = TD[i, 0], TD[i, 1], S[i + 1, CS]
-            w_p, al_p, a_p = S[i, W], S[i, AL], S[i, A]                 # the parent
-            w, al, a, r = S[i + 1, W], S[i + 1, AL], S[i + 1, A], S[i + 1, R]
-            f_m, n_m, t1, t2 = S[i + 1, FM], S[i + 1, NM], S[i + 1, T1], S[i + 1, T2]
-            # the parent's side of (21): t2 = a_{i-1} + al_{i-1} x r_i + w_{i-1} x (w_{i-1} x r_i)
-            _zero(t1, K, L)
-            _copy(a_p, t2, K, L)
-            if jtype[i] == PRISMATIC:                     # r_i = p_tree + d_i R_tree z moves
-                for e in range(3):
-                    rz, pe = R_tree[i, e, 2], p_tree[i, e]
-                    for l in range(L):
-                        for k in range(K):
-                            r[k, e, l] = rz * d[k, l] + (pe if k == 0 else 0.0)
-                _cross(w_p, r, t1, K, L)
-                _cross(al_p, r, t2, K, L)
-            else:
-                _cross_c(w_p, p_tree[i], t1, K, L, 1.0)
-                _cross_c(al_p, p_tree[i], t2, K, L, 1.0)
-            _cross(w_p, t1, t2, K, L)
-            _to_child(R_tree[i], cs, t2, a, K, L)                   # a_i = E_i (...)  (21)
-            _to_child(R_tree[i], cs, w_p, w, K, L)                  # w_i = E_i w_{i-1}  (17)
-            _to_child(R_tree[i], cs, al_p, al, K, L)                # al_i = E_i al_{i-1}  (18)
-            _joint_rates(w, al, a, th, d, K, L)      # + the joint's terms (17)-(21), (23), (25)
-            _zero(t1, K, L)                           # a_c = a + al x p_c + w x (w x p_c) (22)
-            _cross_c(w, com[i], t1, K, L, 1.0)
-            _copy(a, f_m, K, L)
-            _cross_c(al, com[i], f_m, K, L, 1.0)
-            _cross(w, t1, f_m, K, L)                                        # (24), (26)
-            _scale(f_m, mass[i], K, L)                              # F = m a_c  (27)-(29)
-            _times(inertia[i], al, n_m, K, L)                # N = I al + w x (I w)  (30)
-            _times(inertia[i], w, t1, K, L)
-            _cross(w, t1, n_m, K, L)                                        # (31), (32)
-        # ---- the backward step, tip to base: the wrench on body i+1 from body i ----------
+            _forward_step(model, i, S, TD, K, L)
         for j in range(N):
             i = N - 1 - j
             if i < 0:       # never; it tells the compiler that i >= 0, so that S[i + 1] and
                 break       # S[i + 2] are one body apart (no wraparound of a negative index)
-            f, n, f_m, n_m = S[i + 1, FW], S[i + 1, NW], S[i + 1, FM], S[i + 1, NM]
-            if i == N - 1:              # f_{N+1}, n_{N+1}: what the tip exerts, in frame N
-                _constant(f, f_tip, K, L, 1.0)
-                _constant(n, n_tip, K, L, 1.0)
-            else:
-                cs = S[i + 2, CS]
-                _to_parent(R_tree[i + 1], cs, S[i + 2, FW], f, K, L)        # E^T f_{i+1}
-                _to_parent(R_tree[i + 1], cs, S[i + 2, NW], n, K, L)        # E^T n_{i+1}
-                if jtype[i + 1] == PRISMATIC:                   # + r_{i+1} x E^T f_{i+1}
-                    _cross(S[i + 2, R], f, n, K, L)
-                else:
-                    _cross_c(f, p_tree[i + 1], n, K, L, -1.0)
-            _add(f_m, f, K, L)                                      # f = ... + F  (33)-(35)
-            _add(n_m, n, K, L)                                      # n = ... + N  (36)
-            _cross_c(f_m, com[i], n, K, L, -1.0)                    # + p_c x F  (37), (38)
-            side = f if jtype[i] == PRISMATIC else n
-            for k in range(K):
-                for l in range(L):
-                    out[lo + l, i, k] = side[k, 2, l]    # tau_e = z . n | z . f  (39)-(41)
+            _backward_step(model, wrench, i, N, S, out, lo, K, L)
 
 
 @njit(cache=True)
 def _by_order(model, wrench, Q, P, lanes, out):
-    """`_blocks` with the order P as a constant: each order is compiled on its own, its
+    """`_recursion` with the order P as a constant: each order is compiled on its own, its
     Leibniz sums unrolled.  `lanes` is a constant of the caller's."""
     N, no_trig = Q.shape[1], np.empty((0, 2))
     if P == 2:
-        _blocks(model, wrench, Q, 3, lanes, out, recursion_data(N, 3, lanes), no_trig)
+        _recursion(model, wrench, Q, 3, lanes, out, recursion_data(N, 3, lanes), no_trig)
     elif P == 1:
-        _blocks(model, wrench, Q, 2, lanes, out, recursion_data(N, 2, lanes), no_trig)
+        _recursion(model, wrench, Q, 2, lanes, out, recursion_data(N, 2, lanes), no_trig)
     else:
-        _blocks(model, wrench, Q, 1, lanes, out, recursion_data(N, 1, lanes), no_trig)
+        _recursion(model, wrench, Q, 1, lanes, out, recursion_data(N, 1, lanes), no_trig)
 
 
 @njit(cache=True, nogil=True)
@@ -776,7 +816,7 @@ def _ejnea_words(T, N):
 
 @njit(cache=True)
 def _ejnea(model, wrench, q, dq, ddq, d3q, d4q, tau, work):
-    """`ejnea_kernel` in `work`: its views Q, e and the recursion's data."""
+    """tau_d (44) as `ejnea_kernel` says, in `work`: its views Q, e and the recursion's data."""
     q, dq, ddq, d3q, d4q, tau, work = borrow((q, dq, ddq, d3q, d4q, tau, work))
     T, N = q.shape
     B, F, K, ks = model.B, model.F, model.K, model.spring
@@ -799,9 +839,9 @@ def _ejnea(model, wrench, q, dq, ddq, d3q, d4q, tau, work):
                     return k
             probe = 0.0                   # finite: only their sum overflowed
         if T == 1:
-            _blocks(model, wrench, Q, 3, 1, e, data, no_trig)
+            _recursion(model, wrench, Q, 3, 1, e, data, no_trig)
         else:
-            _blocks(model, wrench, Q[:n], 3, LANES, e[:n], data, no_trig)
+            _recursion(model, wrench, Q[:n], 3, LANES, e[:n], data, no_trig)
         for t in range(n):
             for i in range(N):
                 tau[lo + t, i] = _motor(B[i], F[i], K[i], ks[i], q[lo + t, i], dq[lo + t, i],
