@@ -35,6 +35,10 @@ from .exports import KERNELS, PARTS, module_file
 
 PACKAGE = Path(__file__).resolve().parent           # the ejnea_cli directory
 
+# Seconds of one core to compile each part (measured on AVX-512): the build hands the
+# parts to the cores heaviest first, and says how long it will take.
+COST = {"ejnea": 100, "plant": 90, "recursion": 70, "control": 40, "io": 10}
+
 # The files the kernels are compiled from: the kernel modules, what they import from
 # ejnea_cli (tests/test_build.py checks that this is all), and the table of exports.
 SOURCES = ("core/kernels.py", "core/control_kernels.py", "core/model.py", "core/cores.py",
@@ -215,7 +219,7 @@ def _compile(key, directory, parts, package):
     for stale in directory.parent.glob(f".build-{key}-*"):     # of builders that died
         shutil.rmtree(stale, ignore_errors=True)                # (we hold the key's lock)
     work = Path(tempfile.mkdtemp(prefix=f".build-{key}-", dir=directory.parent))
-    todo = sorted(parts, key=lambda p: -PARTS[p])
+    todo = sorted(parts, key=lambda p: -COST[p])
     kernels_in = {p: sum(1 for _, q, _ in KERNELS.values() if q == p) for p in parts}
     total, done, running, failed = sum(kernels_in.values()), {}, {}, None
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(
@@ -223,8 +227,8 @@ def _compile(key, directory, parts, package):
                                  if p]),
         "NUMBA_CACHE_DIR": str(work / "numba")}        # nothing stale from numba's cache
     tty = sys.stderr.isatty()
-    estimate = max(sum(PARTS[p] for p in parts) / min(cores, len(parts)),
-                   max(PARTS[p] for p in parts))
+    estimate = max(sum(COST[p] for p in parts) / min(cores, len(parts)),
+                   max(COST[p] for p in parts))
     start = time.monotonic()
     _say(f"compiling its kernels for this machine, once (about {_duration(estimate)} on "
          f"{_cores_text(min(cores, len(parts)))}; later runs start at once)" + ("" if tty else "..."),

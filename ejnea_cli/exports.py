@@ -33,9 +33,7 @@ KERNELS = {
     "format_kernel": ("io.kernels", "io", "void(u64_2, u8_1, i64_1, u8_1, i64_1)"),
     "scatter_records": ("io.kernels", "io", "void(u8_1, i64_1, u8_2, u8_1, i64_1, i64_1)"),
 }
-# The parts, heaviest first (seconds of one core to compile each): the build hands them
-# to the cores in this order.
-PARTS = {"ejnea": 70, "plant": 60, "recursion": 45, "control": 30, "io": 10}
+PARTS = tuple(dict.fromkeys(part for _, part, _ in KERNELS.values()))   # one module each
 
 
 def module_file(part: str) -> str:

@@ -26,6 +26,10 @@ def _kernel_modules():
     return sorted({module for module, _, _ in build.KERNELS.values()})
 
 
+def test_every_part_has_a_cost():
+    assert set(build.COST) == set(build.PARTS)
+
+
 def test_the_sources_are_every_file_the_kernels_are_compiled_from():
     """SOURCES: the kernel modules, and every ejnea_cli module they import (a file left
     out would be edited without the build noticing), read from the imports themselves;
