@@ -121,12 +121,12 @@ def test_the_other_functions_check_their_arguments(lwr):
 def test_the_packed_model_unpacks_to_the_robot_constants(rng):
     """Robot.model (one array for the kernels) holds exactly the Robot's fields."""
     from ejnea_cli.core.kernels import unpack
-    from ejnea_cli.core.model import Model
+    from ejnea_cli.core.model import ROBOT_FIELD, Model
     robot = random_robot(rng, 5, (1, 3)).replace(spring=rng.uniform(0, 1, (5, 2)),
                                                F=rng.uniform(0, 1, 5))
     m = unpack(robot.model)
     for name in Model._fields:
-        want = robot.joint_type if name == "jtype" else getattr(robot, name)
+        want = getattr(robot, ROBOT_FIELD.get(name, name))
         assert np.array_equal(np.asarray(getattr(m, name)), want), name
     qs = random_motion(rng, 5, 3)
     assert np.isfinite(ej.ejnea(robot, *qs)).all()

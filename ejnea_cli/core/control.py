@@ -29,12 +29,13 @@ from functools import partial
 
 from .compiled import (crba_kernel, fl_torque_kernel, ldl_kernel, ldl_solve_kernel,
                        link_acc_jerk_kernel, plant_kernel, rk4_kernel)
-from .engine import (_EMPTY, _F64, _NDARRAY, OVERFLOW, _real, ejnea, finite, motor_side,
-                     series, spring_torque, tau_e_derivatives, tip_wrench_in_last_joint)
+from .engine import (_EMPTY, _F64, _NDARRAY, _real, check_answer, ejnea, finite,
+                     motor_side, series, spring_torque, tau_e_derivatives,
+                     tip_wrench_in_last_joint)
 from .model import Robot
 from .trajectory import Trajectory
 from .nominal import feedforward_at
-from .registry import (MAX_ERROR, MAX_ERROR_PRISMATIC, MAX_STEP, MAX_STEPS, MODE_FL,
+from .registry import (ANSWER_FINITE, MAX_ERROR, MAX_ERROR_PRISMATIC, MAX_STEP, MAX_STEPS, MODE_FL,
                        MODE_OPEN_LOOP, MODE_PD, MODE_PD_GRAVITY, PD_FEEDFORWARDS, TRACK)
 
 
@@ -142,15 +143,6 @@ def _one_sample(robot: Robot, names, values):
     return out
 
 
-def _not_finite(names, k, result):
-    """The error for the kernel's answer k: -1 (all finite), the index of the input that
-    holds a nan or an inf, or len(names): the result is not finite (inputs too large)."""
-    if k == len(names):
-        raise ValueError(OVERFLOW.format(result))
-    if k >= 0:
-        raise ValueError(f"{names[k]}: holds a value that is not finite (nan or inf)")
-
-
 MEASURED = ("q", "dq", "tau_e", "dtau_e")
 
 
@@ -159,8 +151,8 @@ def link_acc_jerk(robot: Robot, q, dq, tau_e, dtau_e, tip_wrench=None):
     with a constant wrench the tip exerts (tip frame) if given."""
     q, dq, tau_e, dtau_e = _one_sample(robot, MEASURED, (q, dq, tau_e, dtau_e))
     ddq, d3q = np.empty_like(q), np.empty_like(q)
-    _not_finite(MEASURED, link_acc_jerk_kernel(robot.model, tip_wrench_in_last_joint(
-        robot, tip_wrench), q, dq, tau_e, dtau_e, ddq, d3q), "ddq")
+    check_answer(link_acc_jerk_kernel(robot.model, tip_wrench_in_last_joint(
+        robot, tip_wrench), q, dq, tau_e, dtau_e, ddq, d3q), MEASURED, "ddq")
     return ddq, d3q
 
 
@@ -195,8 +187,8 @@ class FeedbackLinearization:
         tau = _EMPTY(N)
         k = fl_torque_kernel(robot.model, self.wrench, self._gains, q, dq, tau_e, dtau_e,
                              desired, tau)
-        if k >= 0:
-            _not_finite(MEASURED + ("desired",), k, "tau")
+        if k != ANSWER_FINITE:
+            check_answer(k, MEASURED + ("desired",), "tau")
         return tau
 
     def _desired(self, t, desired) -> np.ndarray:
@@ -220,9 +212,8 @@ def plant_derivative(robot: Robot, x, tau, tip_wrench=None) -> np.ndarray:
     (tau,) = _one_sample(robot, ("tau",), (tau,))
     finite("tau", tau)
     dx = np.empty(4 * N)
-    if plant_kernel(robot.model, tip_wrench_in_last_joint(robot, tip_wrench),
-                    np.ascontiguousarray(x), tau, dx) >= 0:
-        raise ValueError(OVERFLOW.format("dx"))
+    check_answer(plant_kernel(robot.model, tip_wrench_in_last_joint(robot, tip_wrench),
+                              np.ascontiguousarray(x), tau, dx), (), "dx")
     return dx
 
 

@@ -24,8 +24,8 @@ from numba import njit
 from .kernels import (Data, _recursion, _entries, _finite, _motor, _rz_t, _spring, _tree,
                       _tree_t, borrow, cos_sin, cut, cut_data, data_words, unpack)
 from .model import PRISMATIC
-from .registry import (MODE_OPEN_LOOP as OPEN_LOOP, MODE_PD as PD,
-                       MODE_PD_GRAVITY as PD_GRAVITY)
+from .registry import (ANSWER_FINITE, ANSWER_OVERFLOW, MODE_OPEN_LOOP, MODE_PD,
+                       MODE_PD_GRAVITY)
 
 
 # ---- the work of one step ---------------------------------------------------------------
@@ -239,13 +239,13 @@ def ldl_solve_kernel(L, D, b, x):
 # ---- the control step, one sample (12)-(15), (45)-(52) --------------------------------
 
 @njit(cache=True, inline="always")
-def _tau_e_one(model, wrench, P, data):
-    """tau_e and its derivatives 0..P at one sample: from q, q', .., q^(P+2) in the first
-    P+3 columns of data.cols[0] (and data.trig of that q) into the first P+1 of
-    data.outs[0]."""
-    if P == 2:
+def _tau_e_one(model, wrench, order, data):
+    """tau_e and its derivatives 0..order at one sample: from q, q', .., q^(order+2) in
+    the first order+3 columns of data.cols[0] (and data.trig of that q) into the first
+    order+1 of data.outs[0]."""
+    if order == 2:
         _recursion(model, wrench, data.cols, 3, 1, data.outs, data.order3, data.trig)
-    elif P == 1:
+    elif order == 1:
         _recursion(model, wrench, data.cols, 2, 1, data.outs, data.order2, data.trig)
     else:
         _recursion(model, wrench, data.cols, 1, 1, data.outs, data.order1, data.trig)
@@ -253,26 +253,26 @@ def _tau_e_one(model, wrench, P, data):
 
 @njit(cache=True, inline="always")
 def _first_not_finite(arrays):
-    """-1 when every value of the 1-D arrays is finite, else the index of the first
-    array that holds a nan or an inf."""
+    """ANSWER_FINITE when every value of the 1-D arrays is finite, else the index of the
+    first array that holds a nan or an inf."""
     for k, x in enumerate(arrays):
         for i in range(x.shape[0]):
             if not np.isfinite(x[i]):
                 return k
-    return -1
+    return ANSWER_FINITE
 
 
 @njit(cache=True)         # one sample: keeps the GIL (see `exports._gil_as_declared`)
 def link_acc_jerk_kernel(packed, wrench, q, dq, tau_e, dtau_e, ddq, d3q):
-    """(14)-(15): the link acceleration and jerk, see `_link_acc_jerk`.  Returns -1, the
-    index of the first of q, dq, tau_e, dtau_e that is not finite (then nothing is
-    computed), or 4 when the result is not (finite inputs too large)."""
+    """(14)-(15): the link acceleration and jerk, see `_link_acc_jerk`.  Answers (see
+    `registry`) ANSWER_FINITE, the index of the first of q, dq, tau_e, dtau_e that is not
+    finite (then nothing is computed), or ANSWER_OVERFLOW."""
     bad = _first_not_finite((q, dq, tau_e, dtau_e))
     if bad < 0:
         _link_acc_jerk_call(unpack(packed), wrench, q, dq, tau_e, dtau_e, ddq, d3q,
                             step_data(q.shape[0]))
         if _first_not_finite((ddq, d3q)) >= 0:
-            return 4
+            return ANSWER_OVERFLOW
     return bad
 
 
@@ -318,9 +318,9 @@ def _link_acc_jerk(model, wrench, q, dq, tau_e, dtau_e, ddq, d3q, data):
 
 @njit(cache=True)         # one sample: keeps the GIL (see `exports._gil_as_declared`)
 def fl_torque_kernel(packed, wrench, gains, q, dq, tau_e, dtau_e, qd, tau):
-    """The feedback-linearizing torque, see `_fl_torque`.  Returns -1, the index of the
-    first of q, dq, tau_e, dtau_e, qd that is not finite (then nothing is computed), or 5
-    when tau is not (finite inputs too large)."""
+    """The feedback-linearizing torque, see `_fl_torque`.  Answers (see `registry`)
+    ANSWER_FINITE, the index of the first of q, dq, tau_e, dtau_e, qd that is not finite
+    (then nothing is computed), or ANSWER_OVERFLOW."""
     bad = _first_not_finite((q, dq, tau_e, dtau_e))
     if bad < 0:
         if not _finite(qd):
@@ -328,7 +328,7 @@ def fl_torque_kernel(packed, wrench, gains, q, dq, tau_e, dtau_e, qd, tau):
         _fl_torque(unpack(packed), wrench, gains, q, dq, tau_e, dtau_e, qd, tau,
                    step_data(q.shape[0]))
         if _first_not_finite((tau,)) >= 0:
-            return 5
+            return ANSWER_OVERFLOW
     return bad
 
 
@@ -345,9 +345,9 @@ def _fl_torque(model, wrench, gains, q, dq, tau_e, dtau_e, qd, tau, data):
                       + gains[2, i] * (qd[2, i] - ddq[i]) + gains[1, i] * (qd[1, i] - dq[i])
                       + gains[0, i] * (qd[0, i] - q[i]))
     _tau_e_one(model, wrench, 2, data)                                  # (45)
-    B, F, K, ks = model.B, model.F, model.K, model.spring
+    B, friction, stiffness, ks = model.B, model.friction, model.stiffness, model.spring
     for i in range(N):                                                  # (42)-(43)
-        tau[i] = _motor(B[i], F[i], K[i], ks[i], q[i], dq[i], ddq[i], outs[i, 0],
+        tau[i] = _motor(B[i], friction[i], stiffness[i], ks[i], q[i], dq[i], ddq[i], outs[i, 0],
                         outs[i, 1], outs[i, 2])[3]
 
 
@@ -355,50 +355,50 @@ def _fl_torque(model, wrench, gains, q, dq, tau_e, dtau_e, qd, tau, data):
 
 @njit(cache=True)         # one sample: keeps the GIL (see `exports._gil_as_declared`)
 def plant_kernel(packed, wrench, x, tau, dx):
-    """(4a)-(4b), see `_plant`.  Returns -1, or 0 when dx is not finite (finite inputs too
-    large)."""
+    """(4a)-(4b), see `_plant`.  Answers ANSWER_FINITE, or ANSWER_OVERFLOW when dx is not
+    finite (finite inputs too large)."""
     _plant(unpack(packed), wrench, x, tau, dx, step_data(tau.shape[0]))
-    return _first_not_finite((dx,))
+    return ANSWER_FINITE if _first_not_finite((dx,)) < 0 else ANSWER_OVERFLOW
 
 
 @njit(cache=True)
 def _plant(model, wrench, x, tau, dx, data):
     """dx/dt for x = (q, theta_m, q', theta_m'):
         M(q) q'' + n(q, q') = tau_e                                  (4a)
-        B theta_m'' + F theta_m' + tau_e = tau                       (4b)
+        B theta_m'' + F_v theta_m' + tau_e = tau                       (4b)
     with tau_e = psi(theta_m - q) (linear or polynomial spring) and the tip's wrench."""
     model, x, tau, dx, data = borrow((model, x, tau, dx, data))
     N = tau.shape[0]
     q, th, dq, dth = x[:N], x[N:2 * N], x[2 * N:3 * N], x[3 * N:]
     tau_e = data.tau_e
-    B, F, K, ks = model.B, model.F, model.K, model.spring
+    B, friction, stiffness, ks = model.B, model.friction, model.stiffness, model.spring
     for i in range(N):
-        tau_e[i] = _spring(K[i], ks[i], th[i] - q[i])[0]
+        tau_e[i] = _spring(stiffness[i], ks[i], th[i] - q[i])[0]
     for i in range(N):
         dx[i], dx[N + i] = dq[i], dth[i]
     _link_acceleration(model, wrench, q, dq, tau_e, dx[2 * N:3 * N], data)    # (4a)
     for i in range(N):
-        dx[3 * N + i] = (tau[i] - F[i] * dth[i] - tau_e[i]) / B[i]      # (4b)
+        dx[3 * N + i] = (tau[i] - friction[i] * dth[i] - tau_e[i]) / B[i]   # (4b)
 
 
 @njit(cache=True)
 def _torque(mode, ctrl, wrench, plant, gains, x, qd, ref, tau_ff, tau, data):
     """The torque at state x: feedback linearization (FL: gains K0..K3), the feedforward
-    alone (OPEN_LOOP), or the motor-side PD with feedforward (PD, PD_GRAVITY: gains[0] =
-    KP, gains[1] = KD, ref = theta_m,ref and its derivative)
+    alone (MODE_OPEN_LOOP), or the motor-side PD with feedforward (MODE_PD,
+    MODE_PD_GRAVITY: gains[0] = KP, gains[1] = KD, ref = theta_m,ref and its derivative)
         tau = tau_ff + KP (theta_m,ref - theta_m) + KD (theta_m,ref' - theta_m')
-    with tau_ff given (PD) or the gravity torque g(q) = tau_e(q, 0, 0) of the controller's
-    model at the measured q (PD_GRAVITY)."""
+    with tau_ff given (MODE_PD) or the gravity torque g(q) = tau_e(q, 0, 0) of the controller's
+    model at the measured q (MODE_PD_GRAVITY)."""
     ctrl, plant, gains, x, qd, ref, tau_ff, tau, data = borrow((ctrl, plant, gains, x, qd, ref,
                                                                 tau_ff, tau, data))
     N = tau.shape[0]
-    if mode == OPEN_LOOP:
+    if mode == MODE_OPEN_LOOP:
         for i in range(N):
             tau[i] = tau_ff[i]
         return
     q, th, dq, dth = x[:N], x[N:2 * N], x[2 * N:3 * N], x[3 * N:]
-    if mode == PD or mode == PD_GRAVITY:
-        if mode == PD_GRAVITY:
+    if mode == MODE_PD or mode == MODE_PD_GRAVITY:
+        if mode == MODE_PD_GRAVITY:
             cols = data.cols[0]
             for i in range(N):
                 cols[i, 0], cols[i, 1], cols[i, 2] = q[i], 0.0, 0.0
@@ -413,9 +413,9 @@ def _torque(mode, ctrl, wrench, plant, gains, x, qd, ref, tau_ff, tau, data):
             tau[i] += gains[0, i] * (ref[0, i] - th[i]) + gains[1, i] * (ref[1, i] - dth[i])
         return
     tau_e, dtau_e = data.sensed[0], data.sensed[1]
-    K, ks = plant.K, plant.spring
+    stiffness, ks = plant.stiffness, plant.spring
     for i in range(N):                                        # sensed from the plant
-        p, d1, _d2 = _spring(K[i], ks[i], th[i] - q[i])
+        p, d1, _d2 = _spring(stiffness[i], ks[i], th[i] - q[i])
         tau_e[i], dtau_e[i] = p, d1 * (dth[i] - dq[i])
     _fl_torque(ctrl, wrench, gains, q, dq, tau_e, dtau_e, qd, tau, data)
 

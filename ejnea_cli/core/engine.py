@@ -17,6 +17,7 @@ from .compiled import (ejnea_kernel, ejnea_sample_kernel, motor_kernel, spring_k
                        tau_e_kernel)
 from .cores import LANES, cores, on_all_cores
 from .model import Robot
+from .registry import ANSWER_FINITE, ANSWER_OVERFLOW
 
 PARALLEL_FROM = 2048          # samples from which a batch is spread over the cores
 MOTION = ("q", "dq", "ddq", "d3q", "d4q")   # the link motion's argument names, by order
@@ -121,9 +122,9 @@ def tau_e_derivatives(robot: Robot, qs, tip_wrench=None, threads=None) -> np.nda
 
 def _tau_e(robot: Robot, Q, wrench, threads=None) -> np.ndarray:
     """tau_e_derivatives for Q (T, N, P+3) checked already."""
-    P = Q.shape[-1] - 3
-    out = np.empty(Q.shape[:2] + (P + 1,))
-    on_all_cores([partial(tau_e_kernel, robot.model, wrench, Q[a:b], P, out[a:b])
+    order = Q.shape[-1] - 3
+    out = np.empty(Q.shape[:2] + (order + 1,))
+    on_all_cores([partial(tau_e_kernel, robot.model, wrench, Q[a:b], order, out[a:b])
                   for a, b in _parts(Q.shape[0], threads)])
     return np.moveaxis(out, -1, 0)
 
@@ -198,8 +199,8 @@ def ejnea(robot: Robot, q, dq, ddq, d3q, d4q, tip_wrench=None) -> np.ndarray:
         k = ejnea_sample_kernel(robot.model, _NO_WRENCH if tip_wrench is None else
                                 tip_wrench_in_last_joint(robot, tip_wrench),
                                 q, dq, ddq, d3q, d4q, tau)
-        if k >= 0:
-            _answer(k, (q, dq, ddq, d3q, d4q))
+        if k != ANSWER_FINITE:
+            check_answer(k, MOTION, "tau")
         return tau
     qs, single = series(robot, MOTION, (q, dq, ddq, d3q, d4q))
     wrench = tip_wrench_in_last_joint(robot, tip_wrench)
@@ -211,17 +212,17 @@ def ejnea(robot: Robot, q, dq, ddq, d3q, d4q, tip_wrench=None) -> np.ndarray:
         bad = on_all_cores([partial(ejnea_kernel, robot.model, wrench, *(x[a:b] for x in qs),
                                     tau[a:b]) for a, b in _parts(T)])
     for k in bad:
-        _answer(k, qs)
+        check_answer(k, MOTION, "tau")
     return tau[0] if single else tau
 
 
-def _answer(k, motion):
-    """The EJNEA kernel's answer k: -1 (computed), the index of the argument of `motion`
-    that is not finite, or len(MOTION) (tau overflowed)."""
-    if k == len(MOTION):
-        raise ValueError(OVERFLOW.format("tau"))
+def check_answer(k, names, result):
+    """A compiled kernel's answer k (see `registry.ANSWER_FINITE`) as the error it stands
+    for: the input names[k] holds a nan or an inf, or `result` overflowed."""
+    if k == ANSWER_OVERFLOW:
+        raise ValueError(OVERFLOW.format(result))
     if k >= 0:
-        finite(MOTION[k], motion[k])              # names the argument
+        raise ValueError(f"{names[k]}: holds a value that is not finite (nan or inf)")
 
 
 def rigid_from_tau_e(robot: Robot, tau_e, dq, ddq) -> np.ndarray:

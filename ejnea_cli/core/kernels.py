@@ -11,11 +11,11 @@ How EJNEA is written
 --------------------
 The seed's (17)-(41) are the rigid Newton-Euler recursion and its first and second time
 derivatives.  Here every quantity is carried as its *derivative sequence*
-x = (x, x', x'', ...) of K orders (component-wise derivatives in the moving frame), and
+x = (x, x', x'', ...) of `orders` orders (component-wise derivatives in the moving frame), and
 each statement of the rigid recursion is applied to whole sequences, products by the
 Leibniz rule (a b)^(k) = sum_j C(k, j) a^(j) b^(k-j).  So one statement is one equation
-of the seed together with its derivatives: K = 1 is the rigid RNEA (tau_e, EJNEA_2^*),
-K = 2 adds tau_e' (EJNEA_3^*), K = 3 adds tau_e'' (EJNEA).
+of the seed together with its derivatives: `orders` = 1 is the rigid RNEA (tau_e, EJNEA_2^*),
+`orders` = 2 adds tau_e' (EJNEA_3^*), 3 adds tau_e'' (EJNEA).
 
 Frames (Pinocchio's convention, body 0 the base): body i moves with joint frame i, whose
 placement in body i-1 is (R_tree_i, p_tree_i) followed by the joint's motion along z:
@@ -36,6 +36,20 @@ work array that holds it):
     f_i, n_i                    f, n: the wrench on body i from body i-1, about its
                                 origin                           FW, NW
 
+Names in the code, one meaning each (core-wide):
+    N           the joints; body i+1 moves with joint i, body 0 is the base
+    orders      the derivative orders a sequence carries: 1 (tau_e), 2 (+ tau_e'), 3 (+ tau_e'')
+    order       the highest derivative of tau_e asked for: orders - 1
+    lanes       the samples a block of the batch holds (a compile-time constant)
+    width       those of them in use in the block at hand
+    stiffness   K_i, the spring's linear term; `spring`: its terms k3, k5, ... (the Robot
+                keeps the seed's letters: Robot.K, Robot.F)
+    friction    F_v, the motor's viscous friction (4b): tau = B theta_m'' + F_v theta_m' + tau_e
+    F_i, N_i    the seed's inertial force and moment of body i (27)-(32)
+    M, L, D     M(q), the link inertia matrix (46), and its factors M = L D L^T
+    MODE_*      a simulation's controller (`registry`)
+    ANSWER_*    what a kernel answers besides the index of a bad input (`registry`)
+
 Equations and where they are (the table `EQUATIONS` below lists them all):
     (17)-(20)  w_i  = E_i w_{i-1} + theta_i' z;  al_i = E_i al_{i-1} + theta_i'' z
                       + (E_i w_{i-1}) x theta_i' z                `_forward_step`
@@ -49,7 +63,7 @@ Equations and where they are (the table `EQUATIONS` below lists them all):
     (36)-(38)  n_i = E_{i+1}^T n_{i+1} + r_{i+1} x E_{i+1}^T f_{i+1} + p_ci x F_i + N_i
                                                                   `_backward_step`
     (39)-(41)  tau_e,i = n_i . z (revolute) | f_i . z (prismatic) `_backward_step`
-    (42)-(43)  theta_m'' = q'' + phi'';  tau = B theta_m'' + F theta_m' + tau_e   `_motor`
+    (42)-(43)  theta_m'' = q'' + phi'';  tau = B theta_m'' + F_v theta_m' + tau_e   `_motor`
     (44)       tau_d = EJNEA(q_d, ..., q_d'''')                   `_ejnea`
     (45)-(52)  the control step               `control_kernels._fl_torque` and its parts
 `_recursion` runs the forward step base to tip, then the backward step tip to base.
@@ -71,6 +85,7 @@ from numba.np.arrayobj import populate_array
 
 from .cores import LANES
 from .model import PRISMATIC, Model
+from .registry import ANSWER_FINITE, ANSWER_OVERFLOW
 
 # Where each of the seed's equations is computed: number -> (function, what).
 EQUATIONS = {
@@ -100,7 +115,7 @@ EQUATIONS = {
     40: ("_backward_step", "tau_e,i': order 1"),
     41: ("_backward_step", "tau_e,i'': order 2"),
     42: ("_motor", "theta_m'' = q'' + phi''  (phi'' = tau_e'' / K for a linear spring)"),
-    43: ("_motor", "tau = B theta_m'' + F theta_m' + tau_e"),
+    43: ("_motor", "tau = B theta_m'' + F_v theta_m' + tau_e"),
     44: ("_ejnea", "tau_d = EJNEA(q_d, q_d', q_d'', q_d''', q_d'''')"),
     45: ("_fl_torque", "tau = EJNEA(q, q', q'', q''', v)"),
     46: ("_link_acceleration", "A = M(q) by the CRBA, factored A = L D L^T"),
@@ -178,15 +193,15 @@ def borrow_as(typingctx, a, shape):
 
 
 class Data(NamedTuple):
-    """The per-call work of the recursion for K orders in blocks of `lanes` samples
+    """The per-call work of the recursion for `orders` orders in blocks of `lanes` samples
     (`recursion_data`), which the caller allocates and `_recursion` borrows."""
-    S: np.ndarray      # (N+1, SEQUENCES, K, 3, lanes) the bodies' sequences, body 0 the base
-    TD: np.ndarray     # (N, 2, K+2, lanes) theta, d of each joint and their derivatives
+    S: np.ndarray      # (N+1, SEQUENCES, orders, 3, lanes) the bodies' sequences, body 0 the base
+    TD: np.ndarray     # (N, 2, orders+2, lanes) theta, d of each joint and their derivatives
 
 
-# The work array of a block, S[body, sequence] = one derivative sequence (K, 3, lanes) of
+# The work array of a block, S[body, sequence] = one derivative sequence (orders, 3, lanes) of
 # one body, order k = derivative k (body 0 is the base, body i+1 moves with joint i):
-W, AL, A = 0, 1, 2    # angular velocity omega (17)-(19), acceleration gamma (18)-(20),
+W, AL, ACC = 0, 1, 2  # angular velocity omega (17)-(19), acceleration gamma (18)-(20),
                       # linear acceleration of the origin (21), (23), (25)
 FM, NM = 3, 4         # m a_c (27)-(29) and I al + w x (I w) (30)-(32)
 R = 5                 # r_i, this body's origin in its parent (it moves if prismatic)
@@ -206,7 +221,7 @@ def unpack(packed) -> Model:
     """The Model of a packed one (`model.pack`): views of it, field by field, borrowed
     (`packed` is the kernel's argument)."""
     packed = borrow(packed)
-    N, M = int(packed[0]), int(packed[1])
+    N, terms = int(packed[0]), int(packed[1])
     o = 2
     jtype = packed[o:o + N]
     o += N
@@ -222,10 +237,12 @@ def unpack(packed) -> Model:
     o += 9 * N
     gravity = packed[o:o + 3]
     o += 3
-    B, K, F = packed[o:o + N], packed[o + N:o + 2 * N], packed[o + 2 * N:o + 3 * N]
+    B, stiffness, friction = (packed[o:o + N], packed[o + N:o + 2 * N],
+                              packed[o + 2 * N:o + 3 * N])
     o += 3 * N
-    spring = borrow_as(packed[o:], (N, M))
-    return Model(jtype, R_tree, p_tree, mass, com, inertia, gravity, B, K, F, spring)
+    spring = borrow_as(packed[o:], (N, terms))
+    return Model(jtype, R_tree, p_tree, mass, com, inertia, gravity, B, stiffness, friction,
+                 spring)
 
 
 _BINOM = np.array([[1.0, 0.0, 0.0, 0.0],
@@ -275,7 +292,7 @@ def _rz(c, s, y0, y1):
     return c * y0 - s * y1, s * y0 + c * y1
 
 
-# ---- operations on derivative sequences (K orders, L lanes) ---------------------------
+# ---- operations on derivative sequences (`orders` orders, `width` lanes) ------------
 # Names say the effect: `_set_X(..., out)` assigns X to out (every order, every lane),
 # `_add_X(..., out)` adds X to it, `_scale(x, m)` multiplies x in place; the output is
 # always the argument after the inputs.  Products of sequences follow Leibniz.
@@ -287,12 +304,12 @@ def _rz(c, s, y0, y1):
 # vectorise (the batched recursion takes 30 % less time).
 
 @njit(cache=True, inline="always")
-def _set_to_child(R, cs, x, out, K, L):
-    """out = E x, E = Rz(theta)^T R^T; cs (K, 3, lanes): cos theta, sin theta and their
+def _set_to_child(R, cs, x, out, orders, width):
+    """out = E x, E = Rz(theta)^T R^T; cs (orders, 3, lanes): cos theta, sin theta and their
     derivatives in components 0 and 1."""
     R = _entries(R)
-    for l in range(L):
-        for k in range(K):
+    for l in range(width):
+        for k in range(orders):
             o0 = o1 = 0.0
             for m in range(k + 1):                    # (Rz^T)^(k-m) (R^T x)^(m)
                 y0, y1, _y2 = _tree_t(R, x[m, 0, l], x[m, 1, l], x[m, 2, l])
@@ -306,11 +323,11 @@ def _set_to_child(R, cs, x, out, K, L):
 
 
 @njit(cache=True, inline="always")
-def _set_to_parent(R, cs, x, out, K, L):
+def _set_to_parent(R, cs, x, out, orders, width):
     """out = E^T x = R Rz(theta) x."""
     R = _entries(R)
-    for l in range(L):
-        for k in range(K):
+    for l in range(width):
+        for k in range(orders):
             y0 = y1 = 0.0
             for j in range(k + 1):                    # (Rz x)^(k) by Leibniz
                 b = _BINOM[k, j]
@@ -321,10 +338,10 @@ def _set_to_parent(R, cs, x, out, K, L):
 
 
 @njit(cache=True, inline="always")
-def _add_cross(a, b, out, K, L):
+def _add_cross(a, b, out, orders, width):
     """out += a x b (Leibniz)."""
-    for l in range(L):
-        for k in range(K):
+    for l in range(width):
+        for k in range(orders):
             s0 = s1 = s2 = 0.0
             for j in range(k + 1):
                 c = _BINOM[k, j]
@@ -338,11 +355,11 @@ def _add_cross(a, b, out, K, L):
 
 
 @njit(cache=True, inline="always")
-def _add_cross_const(a, c, out, K, L, sign):
+def _add_cross_const(a, c, out, orders, width, sign):
     """out += sign * a x c, c a constant vector (sign = -1: out += c x a)."""
     c0, c1, c2 = sign * c[0], sign * c[1], sign * c[2]
-    for l in range(L):
-        for k in range(K):
+    for l in range(width):
+        for k in range(orders):
             a0, a1, a2 = a[k, 0, l], a[k, 1, l], a[k, 2, l]
             out[k, 0, l] += a1 * c2 - a2 * c1
             out[k, 1, l] += a2 * c0 - a0 * c2
@@ -350,12 +367,12 @@ def _add_cross_const(a, c, out, K, L, sign):
 
 
 @njit(cache=True, inline="always")
-def _add_joint_rates(w, al, a, th, d, K, L):
+def _add_joint_rates(w, al, a, th, d, orders, width):
     """The joint's own terms: w += theta' z (17); al += theta'' z + w x theta' z (18),
     w being already E w_{i-1} + theta' z, so that w x theta' z = (E w_{i-1}) x theta' z;
-    a += d'' z + 2 w x d' z (21).  th, d: theta, d and their derivatives (K+2, lanes)."""
-    for l in range(L):
-        for k in range(K):
+    a += d'' z + 2 w x d' z (21).  th, d: theta, d and their derivatives (orders+2, lanes)."""
+    for l in range(width):
+        for k in range(orders):
             w[k, 2, l] += th[k + 1, l]
             al[k, 2, l] += th[k + 2, l]
             a[k, 2, l] += d[k + 2, l]
@@ -369,53 +386,53 @@ def _add_joint_rates(w, al, a, th, d, K, L):
 
 
 @njit(cache=True, inline="always")
-def _set_times(I, x, out, K, L):
+def _set_times(I, x, out, orders, width):
     """out = I x, I a constant 3x3."""
     I = _entries(I)
-    for l in range(L):
-        for k in range(K):
+    for l in range(width):
+        for k in range(orders):
             out[k, 0, l], out[k, 1, l], out[k, 2, l] = _tree(I, x[k, 0, l], x[k, 1, l], x[k, 2, l])
 
 
 @njit(cache=True, inline="always")
-def _scale(x, m, K, L):
+def _scale(x, m, orders, width):
     """x = m x."""
-    for l in range(L):
-        for k in range(K):
+    for l in range(width):
+        for k in range(orders):
             for e in range(3):
                 x[k, e, l] *= m
 
 
 @njit(cache=True, inline="always")
-def _set_copy(x, out, K, L):
-    for l in range(L):
-        for k in range(K):
+def _set_copy(x, out, orders, width):
+    for l in range(width):
+        for k in range(orders):
             for e in range(3):
                 out[k, e, l] = x[k, e, l]
 
 
 @njit(cache=True, inline="always")
-def _add(x, out, K, L):
+def _add(x, out, orders, width):
     """out += x."""
-    for l in range(L):
-        for k in range(K):
+    for l in range(width):
+        for k in range(orders):
             for e in range(3):
                 out[k, e, l] += x[k, e, l]
 
 
 @njit(cache=True, inline="always")
-def _set_constant(out, v, K, L, sign):
+def _set_constant(out, v, orders, width, sign):
     """out = sign (v, 0, 0, ...), the sequence of a constant vector."""
-    for l in range(L):
-        for k in range(K):
+    for l in range(width):
+        for k in range(orders):
             for e in range(3):
                 out[k, e, l] = sign * v[e] if k == 0 else 0.0
 
 
 @njit(cache=True, inline="always")
-def _set_zero(out, K, L):
-    for l in range(L):
-        for k in range(K):
+def _set_zero(out, orders, width):
+    for l in range(width):
+        for k in range(orders):
             for e in range(3):
                 out[k, e, l] = 0.0
 
@@ -476,11 +493,11 @@ def cos_sin(x):
 
 
 @njit(cache=True, inline="always")
-def _cos_sin_lanes(x, c, s, L):
-    """c[l], s[l] = cos x[l], sin x[l] for the L lanes, as `cos_sin`."""
-    for l in range(L):
+def _cos_sin_lanes(x, c, s, width):
+    """c[l], s[l] = cos x[l], sin x[l] for the width lanes, as `cos_sin`."""
+    for l in range(width):
         c[l], s[l] = _cos_sin_reduced(x[l])
-    for l in range(L):
+    for l in range(width):
         if not abs(x[l]) <= REDUCED:
             c[l], s[l] = np.cos(x[l]), np.sin(x[l])
 
@@ -488,45 +505,45 @@ def _cos_sin_lanes(x, c, s, L):
 # ---- EJNEA: the forward and the backward step of one body -----------------------------
 
 @njit(cache=True, inline="always")
-def _joint_motion(prismatic, Q, lo, i, qd, cs, K, L, trig):
-    """theta^(k) (revolute) or d^(k) (prismatic) of joint i into qd (2, K+2, lanes), the
+def _joint_motion(prismatic, Q, lo, i, qd, cs, orders, width, trig):
+    """theta^(k) (revolute) or d^(k) (prismatic) of joint i into qd (2, orders+2, lanes), the
     other zero; cos theta, sin theta and their derivatives into components 0 and 1 of cs
-    (K, 3, lanes), cos and sin theta themselves from trig[i] when the caller has them
+    (orders, 3, lanes), cos and sin theta themselves from trig[i] when the caller has them
     (see `_recursion`)."""
-    for l in range(L):
+    for l in range(width):
         for m in range(2):
-            for k in range(K + 2):
+            for k in range(orders + 2):
                 qd[m, k, l] = 0.0
-        for k in range(K):
+        for k in range(orders):
             for e in range(3):
                 cs[k, e, l] = 0.0
     q = qd[1] if prismatic else qd[0]
-    for k in range(K + 2):
-        for l in range(L):
+    for k in range(orders + 2):
+        for l in range(width):
             q[k, l] = Q[lo + l, i, k]
     th = qd[0]
     if trig.shape[0] > 0:
         cs[0, 0, 0], cs[0, 1, 0] = trig[i, 0], trig[i, 1]
     else:
-        _cos_sin_lanes(th[0], cs[0, 0], cs[0, 1], L)
-    for k in range(K - 1):                          # c' = -s theta', s' = c theta'
+        _cos_sin_lanes(th[0], cs[0, 0], cs[0, 1], width)
+    for k in range(orders - 1):                          # c' = -s theta', s' = c theta'
         for j in range(k + 1):
             b = _BINOM[k, j]
-            for l in range(L):
+            for l in range(width):
                 cs[k + 1, 0, l] -= b * th[k - j + 1, l] * cs[j, 1, l]
                 cs[k + 1, 1, l] += b * th[k - j + 1, l] * cs[j, 0, l]
 
 
 @njit(cache=True)
-def recursion_data(N, K, lanes) -> Data:
-    """The work arrays of `_recursion` for N bodies, K orders, `lanes` samples a block."""
-    return Data(np.empty((N + 1, SEQUENCES, K, 3, lanes)), np.empty((N, 2, K + 2, lanes)))
+def recursion_data(N, orders, lanes) -> Data:
+    """The work arrays of `_recursion` for N bodies, `orders` orders, `lanes` samples a block."""
+    return Data(np.empty((N + 1, SEQUENCES, orders, 3, lanes)), np.empty((N, 2, orders + 2, lanes)))
 
 
 @njit(cache=True, inline="always")
-def data_words(N, K, lanes):
-    """The float64 words of `recursion_data(N, K, lanes)`."""
-    return ((N + 1) * SEQUENCES * K * 3 + N * 2 * (K + 2)) * lanes
+def data_words(N, orders, lanes):
+    """The float64 words of `recursion_data(N, orders, lanes)`."""
+    return ((N + 1) * SEQUENCES * orders * 3 + N * 2 * (orders + 2)) * lanes
 
 
 @njit(cache=True, inline="always")
@@ -542,158 +559,161 @@ def cut(work, o, shape):
 
 
 @njit(cache=True, inline="always")
-def cut_data(work, o, N, K, lanes):
-    """`recursion_data(N, K, lanes)` cut from `work` (see `cut`)."""
-    S, o = cut(work, o, (N + 1, SEQUENCES, K, 3, lanes))
-    TD, o = cut(work, o, (N, 2, K + 2, lanes))
+def cut_data(work, o, N, orders, lanes):
+    """`recursion_data(N, orders, lanes)` cut from `work` (see `cut`)."""
+    S, o = cut(work, o, (N + 1, SEQUENCES, orders, 3, lanes))
+    TD, o = cut(work, o, (N, 2, orders + 2, lanes))
     return Data(S, TD), o
 
 
 @njit(cache=True, inline="always")
 def _set_origin_acceleration_seen_from_parent(a_p, al_p, w_p, r, prismatic, p_tree, out, t,
-                                              K, L):
+                                              orders, width):
     """out = a_{i-1} + al_{i-1} x r_i + w_{i-1} x (w_{i-1} x r_i): the parent's side of
     (21), (23), (25), before the rotation into body i; t is scratch."""
-    _set_zero(t, K, L)
-    _set_copy(a_p, out, K, L)
+    _set_zero(t, orders, width)
+    _set_copy(a_p, out, orders, width)
     if prismatic:                                   # r_i = p_tree + d_i R_tree z moves
-        _add_cross(w_p, r, t, K, L)
-        _add_cross(al_p, r, out, K, L)
+        _add_cross(w_p, r, t, orders, width)
+        _add_cross(al_p, r, out, orders, width)
     else:
-        _add_cross_const(w_p, p_tree, t, K, L, 1.0)
-        _add_cross_const(al_p, p_tree, out, K, L, 1.0)
-    _add_cross(w_p, t, out, K, L)
+        _add_cross_const(w_p, p_tree, t, orders, width, 1.0)
+        _add_cross_const(al_p, p_tree, out, orders, width, 1.0)
+    _add_cross(w_p, t, out, orders, width)
 
 
 @njit(cache=True, inline="always")
-def _set_com_acceleration(a, al, w, com, out, t, K, L):
+def _set_com_acceleration(a, al, w, com, out, t, orders, width):
     """out = a_ci = a_i + al_i x p_ci + w_i x (w_i x p_ci); t is scratch."""
-    _set_zero(t, K, L)
-    _add_cross_const(w, com, t, K, L, 1.0)
-    _set_copy(a, out, K, L)
-    _add_cross_const(al, com, out, K, L, 1.0)
-    _add_cross(w, t, out, K, L)
+    _set_zero(t, orders, width)
+    _add_cross_const(w, com, t, orders, width, 1.0)
+    _set_copy(a, out, orders, width)
+    _add_cross_const(al, com, out, orders, width, 1.0)
+    _add_cross(w, t, out, orders, width)
 
 
 @njit(cache=True, inline="always")
-def _set_moment(inertia, al, w, out, t, K, L):
+def _set_moment(inertia, al, w, out, t, orders, width):
     """out = N_i = I_i al_i + w_i x (I_i w_i); t is scratch."""
-    _set_times(inertia, al, out, K, L)
-    _set_times(inertia, w, t, K, L)
-    _add_cross(w, t, out, K, L)
+    _set_times(inertia, al, out, orders, width)
+    _set_times(inertia, w, t, orders, width)
+    _add_cross(w, t, out, orders, width)
 
 
 @njit(cache=True, inline="always")
-def _forward_step(model, i, S, TD, K, L):
+def _forward_step(model, i, S, TD, orders, width):
     """Body i+1 (moved by joint i) from body i, its parent: velocities, accelerations and
     the inertial force and moment (17)-(32), every order at once."""
     th, d, cs = TD[i, 0], TD[i, 1], S[i + 1, CS]
-    w_p, al_p, a_p = S[i, W], S[i, AL], S[i, A]                         # the parent
-    w, al, a, r = S[i + 1, W], S[i + 1, AL], S[i + 1, A], S[i + 1, R]
+    w_p, al_p, a_p = S[i, W], S[i, AL], S[i, ACC]                         # the parent
+    w, al, a, r = S[i + 1, W], S[i + 1, AL], S[i + 1, ACC], S[i + 1, R]
     F_i, N_i, t1, t2 = S[i + 1, FM], S[i + 1, NM], S[i + 1, T1], S[i + 1, T2]
     R_tree = model.R_tree[i]
     prismatic = model.jtype[i] == PRISMATIC
     if prismatic:                                   # r_i = p_tree + d_i R_tree z
         for e in range(3):
             rz, pe = R_tree[e, 2], model.p_tree[i, e]
-            for l in range(L):
-                for k in range(K):
+            for l in range(width):
+                for k in range(orders):
                     r[k, e, l] = rz * d[k, l] + (pe if k == 0 else 0.0)
     _set_origin_acceleration_seen_from_parent(a_p, al_p, w_p, r, prismatic, model.p_tree[i],
-                                              t2, t1, K, L)
-    _set_to_child(R_tree, cs, t2, a, K, L)          # a_i = E_i (...)        (21), (23), (25)
-    _set_to_child(R_tree, cs, w_p, w, K, L)         # w_i = E_i w_{i-1}      (17)-(19)
-    _set_to_child(R_tree, cs, al_p, al, K, L)       # al_i = E_i al_{i-1}    (18)-(20)
-    _add_joint_rates(w, al, a, th, d, K, L)   # + theta' z; theta'' z + w x theta' z; d'' z
+                                              t2, t1, orders, width)
+    _set_to_child(R_tree, cs, t2, a, orders, width)      # a_i = E_i (...)  (21), (23), (25)
+    _set_to_child(R_tree, cs, w_p, w, orders, width)         # w_i = E_i w_{i-1}      (17)-(19)
+    _set_to_child(R_tree, cs, al_p, al, orders, width)       # al_i = E_i al_{i-1}    (18)-(20)
+    _add_joint_rates(w, al, a, th, d, orders, width)   # + theta' z; theta'' z + w x theta' z; d'' z
     #                                           + 2 w x d' z: (17)-(21), (23), (25)
-    _set_com_acceleration(a, al, w, model.com[i], F_i, t1, K, L)       # a_ci (22), (24), (26)
-    _scale(F_i, model.mass[i], K, L)                                  # F_i = m_i a_ci (27)-(29)
-    _set_moment(model.inertia[i], al, w, N_i, t1, K, L)   # N_i = I al + w x (I w) (30)-(32)
+    _set_com_acceleration(a, al, w, model.com[i], F_i, t1, orders, width)  # a_ci (22), (24), (26)
+    _scale(F_i, model.mass[i], orders, width)                     # F_i = m_i a_ci  (27)-(29)
+    # N_i = I_i al_i + w_i x (I_i w_i)  (30)-(32)
+    _set_moment(model.inertia[i], al, w, N_i, t1, orders, width)
 
 
 @njit(cache=True, inline="always")
-def _backward_step(model, wrench, i, N, S, out, lo, K, L):
+def _backward_step(model, wrench, i, N, S, out, lo, orders, width):
     """The wrench (f_i, n_i) on body i+1 from body i, from the child's and the inertial
     force and moment, and the joint's torque (33)-(41), every order at once."""
     f, n, F_i, N_i = S[i + 1, FW], S[i + 1, NW], S[i + 1, FM], S[i + 1, NM]
     if i == N - 1:              # f_{N+1}, n_{N+1}: what the tip exerts, in frame N
-        _set_constant(f, wrench[:3], K, L, 1.0)
-        _set_constant(n, wrench[3:], K, L, 1.0)
+        _set_constant(f, wrench[:3], orders, width, 1.0)
+        _set_constant(n, wrench[3:], orders, width, 1.0)
     else:
         cs, R_child = S[i + 2, CS], model.R_tree[i + 1]
-        _set_to_parent(R_child, cs, S[i + 2, FW], f, K, L)        # E^T f_{i+1}  (33)-(35)
-        _set_to_parent(R_child, cs, S[i + 2, NW], n, K, L)        # E^T n_{i+1}  (36)-(38)
+        _set_to_parent(R_child, cs, S[i + 2, FW], f, orders, width)        # E^T f_{i+1}  (33)-(35)
+        _set_to_parent(R_child, cs, S[i + 2, NW], n, orders, width)        # E^T n_{i+1}  (36)-(38)
         if model.jtype[i + 1] == PRISMATIC:                      # + r_{i+1} x E^T f_{i+1}
-            _add_cross(S[i + 2, R], f, n, K, L)
+            _add_cross(S[i + 2, R], f, n, orders, width)
         else:
-            _add_cross_const(f, model.p_tree[i + 1], n, K, L, -1.0)
-    _add(F_i, f, K, L)                          # f_i = E^T f_{i+1} + F_i       (33)-(35)
-    _add(N_i, n, K, L)                          # n_i = ... + p_ci x F_i + N_i  (36)-(38)
-    _add_cross_const(F_i, model.com[i], n, K, L, -1.0)
+            _add_cross_const(f, model.p_tree[i + 1], n, orders, width, -1.0)
+    _add(F_i, f, orders, width)                          # f_i = E^T f_{i+1} + F_i       (33)-(35)
+    _add(N_i, n, orders, width)                          # n_i = ... + p_ci x F_i + N_i  (36)-(38)
+    _add_cross_const(F_i, model.com[i], n, orders, width, -1.0)
     side = f if model.jtype[i] == PRISMATIC else n
-    for k in range(K):
-        for l in range(L):
+    for k in range(orders):
+        for l in range(width):
             out[lo + l, i, k] = side[k, 2, l]      # tau_e = z . n | z . f      (39)-(41)
 
 
 @njit(cache=True)
-def _recursion(model, wrench, Q, K, lanes, out, data, trig):
-    """tau_e and its derivatives up to order K-1 for every sample of Q (T, N, K+2: q and
-    its derivatives) into out (T, N, K), in blocks of `lanes` samples, working in `data`
-    (`recursion_data(N, K, lanes)`): the forward step (17)-(32) base to tip, then the
+def _recursion(model, wrench, Q, orders, lanes, out, data, trig):
+    """tau_e and its derivatives up to order orders-1 for every sample of Q (T, N, orders+2: q and
+    its derivatives) into out (T, N, orders), in blocks of `lanes` samples, working in `data`
+    (`recursion_data(N, orders, lanes)`): the forward step (17)-(32) base to tip, then the
     backward step (33)-(41) tip to base.  trig: cos and sin theta of every joint (N, 2)
     when the caller has them for its one sample (`control_kernels._trig`), else (0, 2).
-    K and lanes are compile-time constants (numba compiles one version of each), and the
+    orders and lanes are compile-time constants (numba compiles one version of each), and the
     work arrays are taken in shapes made of them, so they have constant strides; the
     views of the work array are borrowed (see `borrow`)."""
     model, wrench, Q, out, trig = borrow((model, wrench, Q, out, trig))
     T, N = Q.shape[0], Q.shape[1]
-    if data.S.size != (N + 1) * SEQUENCES * K * 3 * lanes:
+    if data.S.size != (N + 1) * SEQUENCES * orders * 3 * lanes:
         raise ValueError("recursion data of another shape")
-    S = borrow_as(data.S, (N + 1, SEQUENCES, K, 3, lanes))  # the bodies' sequences, 0 the base
-    TD = borrow_as(data.TD, (N, 2, K + 2, lanes))           # theta, d of each joint
+    S = borrow_as(data.S, (N + 1, SEQUENCES, orders, 3, lanes))  # the bodies' sequences, 0 the base
+    TD = borrow_as(data.TD, (N, 2, orders + 2, lanes))           # theta, d of each joint
     for lo in range(0, T, lanes):
-        L = 1 if lanes == 1 else min(lanes, T - lo)      # one lane: a constant, no loops
-        _set_zero(S[0, W], K, L)
-        _set_zero(S[0, AL], K, L)
-        _set_constant(S[0, A], model.gravity, K, L, -1.0)                # a_0 = -g
+        width = 1 if lanes == 1 else min(lanes, T - lo)      # one lane: a constant, no loops
+        _set_zero(S[0, W], orders, width)
+        _set_zero(S[0, AL], orders, width)
+        _set_constant(S[0, ACC], model.gravity, orders, width, -1.0)                # a_0 = -g
         for i in range(N):
-            _joint_motion(model.jtype[i] == PRISMATIC, Q, lo, i, TD[i], S[i + 1, CS], K, L,
+            _joint_motion(model.jtype[i] == PRISMATIC, Q, lo, i, TD[i], S[i + 1, CS], orders, width,
                           trig)
         for i in range(N):
-            _forward_step(model, i, S, TD, K, L)
+            _forward_step(model, i, S, TD, orders, width)
         for j in range(N):
             i = N - 1 - j
             if i < 0:       # never; it tells the compiler that i >= 0, so that S[i + 1] and
                 break       # S[i + 2] are one body apart (no wraparound of a negative index)
-            _backward_step(model, wrench, i, N, S, out, lo, K, L)
+            _backward_step(model, wrench, i, N, S, out, lo, orders, width)
 
 
 @njit(cache=True)
-def _by_order(model, wrench, Q, P, lanes, out):
-    """`_recursion` with the order P as a constant: each order is compiled on its own, its
-    Leibniz sums unrolled.  `lanes` is a constant of the caller's."""
+def _by_order(model, wrench, Q, order, lanes, out):
+    """`_recursion` with the highest order of tau_e's derivatives as a constant: each order
+    is compiled on its own, its Leibniz sums unrolled.  `lanes` is a constant of the
+    caller's."""
     N, no_trig = Q.shape[1], np.empty((0, 2))
-    if P == 2:
+    if order == 2:
         _recursion(model, wrench, Q, 3, lanes, out, recursion_data(N, 3, lanes), no_trig)
-    elif P == 1:
+    elif order == 1:
         _recursion(model, wrench, Q, 2, lanes, out, recursion_data(N, 2, lanes), no_trig)
     else:
         _recursion(model, wrench, Q, 1, lanes, out, recursion_data(N, 1, lanes), no_trig)
 
 
 @njit(cache=True, nogil=True)
-def tau_e_kernel(packed, wrench, Q, P, out):
-    """tau_e and its derivatives 0..P for every sample: Q (T, N, P+3) holds q^(0..P+2),
-    out (T, N, P+1).  wrench: (f, n) the tip exerts on the environment, in joint frame N
-    about its origin.  Releases the GIL: threads run it on parts of a batch."""
-    _by_order(unpack(packed), wrench, Q, P, LANES, out)
+def tau_e_kernel(packed, wrench, Q, order, out):
+    """tau_e and its derivatives 0..order for every sample: Q (T, N, order+3) holds
+    q^(0..order+2), out (T, N, order+1).  wrench: (f, n) the tip exerts on the environment,
+    in joint frame N about its origin.  Releases the GIL: threads run it on parts of a
+    batch."""
+    _by_order(unpack(packed), wrench, Q, order, LANES, out)
 
 
 # ---- the motor side (7)-(10), (42)-(43), outside the link recursion -------------------
 # The spring is tau_e = psi(phi), phi = theta_m - q, psi(phi) = K phi + k3 phi^3 + k5 phi^5
 # + ... (strictly increasing; linear when there are no k3, k5, ...), and the motor
-# equation (4b) is  B theta_m'' + F theta_m' + tau_e = tau.
+# equation (4b) is  B theta_m'' + F_v theta_m' + tau_e = tau.
 
 @njit(cache=True, inline="always")
 def _spring(k1, ks, phi):
@@ -745,13 +765,13 @@ def _deflection(k1, ks, tau_e, dtau_e, ddtau_e):
 
 
 @njit(cache=True, inline="always")
-def _motor(B, F, k1, ks, q, dq, ddq, tau_e, dtau_e, ddtau_e):
+def _motor(B, friction, k1, ks, q, dq, ddq, tau_e, dtau_e, ddtau_e):
     """theta_m, theta_m', theta_m'' (9, 42), tau (10, 43) and phi of one joint, whose
-    drive has the inertia B, friction F and spring k1, ks (see `_spring`)."""
+    drive has the inertia B, viscous friction and spring k1, ks (see `_spring`)."""
     phi, dphi, ddphi = _deflection(k1, ks, tau_e, dtau_e, ddtau_e)
     dtheta_m = dq + dphi
     ddtheta_m = ddq + ddphi                                                     # (42)
-    tau = B * ddtheta_m + F * dtheta_m + tau_e                                  # (43)
+    tau = B * ddtheta_m + friction * dtheta_m + tau_e                           # (43)
     return q + phi, dtheta_m, ddtheta_m, tau, phi
 
 
@@ -760,11 +780,12 @@ def motor_kernel(packed, q, dq, ddq, tau_e, dtau_e, ddtau_e, out):
     """out[0..4] = theta_m, theta_m', theta_m'', tau, phi for (T, N) series."""
     T, N = q.shape
     model = unpack(packed)
-    B, F, K, ks = model.B, model.F, model.K, model.spring
+    B, friction, stiffness, ks = model.B, model.friction, model.stiffness, model.spring
     for t in range(T):
         for i in range(N):
-            th, dth, ddth, tau, phi = _motor(B[i], F[i], K[i], ks[i], q[t, i], dq[t, i],
-                                             ddq[t, i], tau_e[t, i], dtau_e[t, i], ddtau_e[t, i])
+            th, dth, ddth, tau, phi = _motor(B[i], friction[i], stiffness[i], ks[i], q[t, i],
+                                             dq[t, i], ddq[t, i], tau_e[t, i], dtau_e[t, i],
+                                             ddtau_e[t, i])
             out[0, t, i], out[1, t, i], out[2, t, i], out[3, t, i] = th, dth, ddth, tau
             out[4, t, i] = phi
 
@@ -774,10 +795,10 @@ def spring_kernel(packed, phi, out):
     """out = psi(phi) = K phi + k3 phi^3 + ... for deflections phi (T, N)."""
     T, N = phi.shape
     model = unpack(packed)
-    K, ks = model.K, model.spring
+    stiffness, ks = model.stiffness, model.spring
     for t in range(T):
         for i in range(N):
-            out[t, i] = _spring(K[i], ks[i], phi[t, i])[0]
+            out[t, i] = _spring(stiffness[i], ks[i], phi[t, i])[0]
 
 
 @njit(cache=True, inline="always")
@@ -793,9 +814,9 @@ def _finite(x):
 def ejnea_kernel(packed, wrench, q, dq, ddq, d3q, d4q, tau):
     """(44): tau_d for the link motion q, q', .., q'''' (T, N each) in one compiled call,
     STRETCH samples at a time (their recursion inputs and outputs stay in the cache); a
-    single sample (T = 1) goes through blocks of one lane.  Returns -1, or the index
-    0..4 of an input that holds a value that is not finite (tau is then not
-    computed), or 5 when tau overflows (finite inputs too large)."""
+    single sample (T = 1) goes through blocks of one lane.  Answers ANSWER_FINITE, the
+    index 0..4 of an input that holds a value that is not finite (tau is then not
+    computed), or ANSWER_OVERFLOW (see `registry`)."""
     T, N = q.shape
     return _ejnea(unpack(packed), wrench, q, dq, ddq, d3q, d4q, tau, np.empty(_ejnea_words(T, N)))
 
@@ -819,7 +840,7 @@ def _ejnea(model, wrench, q, dq, ddq, d3q, d4q, tau, work):
     """tau_d (44) as `ejnea_kernel` says, in `work`: its views Q, e and the recursion's data."""
     q, dq, ddq, d3q, d4q, tau, work = borrow((q, dq, ddq, d3q, d4q, tau, work))
     T, N = q.shape
-    B, F, K, ks = model.B, model.F, model.K, model.spring
+    B, friction, stiffness, ks = model.B, model.friction, model.stiffness, model.spring
     n = min(T, STRETCH)
     Q, o = cut(work, 0, (n, N, 5))                   # `_ejnea_words`: Q, e and the data
     e, o = cut(work, o, (n, N, 3))
@@ -844,10 +865,11 @@ def _ejnea(model, wrench, q, dq, ddq, d3q, d4q, tau, work):
             _recursion(model, wrench, Q[:n], 3, LANES, e[:n], data, no_trig)
         for t in range(n):
             for i in range(N):
-                tau[lo + t, i] = _motor(B[i], F[i], K[i], ks[i], q[lo + t, i], dq[lo + t, i],
+                tau[lo + t, i] = _motor(B[i], friction[i], stiffness[i], ks[i], q[lo + t, i],
+                                        dq[lo + t, i],
                                         ddq[lo + t, i], e[t, i, 0], e[t, i, 1],
                                         e[t, i, 2])[3]                          # (42)-(43)
                 probe += tau[lo + t, i] * 0.0
         if probe != 0.0:
-            return 5
-    return -1
+            return ANSWER_OVERFLOW
+    return ANSWER_FINITE

@@ -46,16 +46,21 @@ class Model(NamedTuple):
     inertia: np.ndarray    # (N, 3, 3) I_i about the CoM, in joint frame i
     gravity: np.ndarray    # (3,) g in the base frame
     B: np.ndarray          # (N,) drive inertia
-    K: np.ndarray          # (N,) stiffness (k1 of a nonlinear spring)
-    F: np.ndarray          # (N,) motor viscous friction
-    spring: np.ndarray     # (N, M) k3, k5, ... of a nonlinear spring (M may be 0)
+    stiffness: np.ndarray  # (N,) K_i (k1 of a nonlinear spring)
+    friction: np.ndarray   # (N,) motor viscous friction
+    spring: np.ndarray     # (N, terms) k3, k5, ... of a nonlinear spring (terms may be 0)
+
+
+# The Robot's field of each Model field whose name differs (the Robot keeps the seed's
+# letters, the kernels' names say what they are).
+ROBOT_FIELD = {"jtype": "joint_type", "stiffness": "K", "friction": "F"}
 
 
 def pack(model: Model) -> np.ndarray:
-    """The model as one read-only float64 array: N, M (the spring terms per joint), then
+    """The model as one read-only float64 array: N, the spring terms per joint, then
     every field of Model in its order, flattened (jtype as 0.0 | 1.0)."""
-    N, M = model.spring.shape
-    parts = [np.array([N, M], float)] + [np.asarray(x, float).ravel() for x in model]
+    N, terms = model.spring.shape
+    parts = [np.array([N, terms], float)] + [np.asarray(x, float).ravel() for x in model]
     packed = np.concatenate(parts)
     packed.setflags(write=False)
     return packed
@@ -180,8 +185,8 @@ class Robot:
             a.setflags(write=False)
             object.__setattr__(self, name, a)
         object.__setattr__(self, "joint_names", tuple(self.joint_names))
-        object.__setattr__(self, "model", pack(Model(jtype=self.joint_type, **{
-            f: getattr(self, f) for f in Model._fields[1:]})))
+        object.__setattr__(self, "model", pack(Model(**{
+            f: getattr(self, ROBOT_FIELD.get(f, f)) for f in Model._fields})))
 
     @property
     def prismatic(self) -> np.ndarray:

@@ -115,6 +115,11 @@ MAX_STEPS = 100_000_000    # RK4 steps of one `track` / `simulate` run, at most
 POLES = 20.0               # 1/s, the default pole of `track`'s error dynamics
 MAX_ERROR = 1.0           # rad, the tracking error at which a run counts as diverged
 MAX_ERROR_PRISMATIC = 0.1  # m, the same on a prismatic joint
+# What a compiled kernel answers (`engine.check_answer` decodes it): ANSWER_FINITE, an
+# index k >= 0 (its k-th checked input holds a nan or an inf, so nothing was computed),
+# or ANSWER_OVERFLOW (the result is not finite: finite inputs too large for double
+# precision).  rk4_kernel alone answers otherwise: the step where a run stopped.
+ANSWER_FINITE, ANSWER_OVERFLOW = -1, -2
 # the controllers of a simulation (`control_kernels.rk4_kernel`'s mode)
 MODE_FL, MODE_OPEN_LOOP, MODE_PD, MODE_PD_GRAVITY = 0, 1, 2, 3
 CONTROLLERS = ("fl", "pd")

@@ -57,7 +57,7 @@ from matplotlib.figure import Figure
 
 from ..core.errors import OutputError
 from ..core.limits import BOUNDS, bands
-from ..core.registry import FIGURE_FORMATS, kind_of
+from ..core.registry import FEEDFORWARD, FIGURE_FORMATS, TRACK, kind_of
 from .decimate import ABS, Envelope, parallel
 from .reading import open_result
 from .results import atomic_file
@@ -102,17 +102,26 @@ class FigureSpec:
     draw: str = "lines"     # 'lines' | 'log' (abs value, log y axis) | 'tracking' (q over q_d)
 
 
+def _figure(kind, number, stem, quantity, title, symbol, draw="lines") -> FigureSpec:
+    """A figure of `quantity` of the result kind `kind`, in the registry's units (angles
+    drawn in degrees)."""
+    q = {x.name: x for x in kind.quantities}[quantity]
+    angle = q.unit.startswith("rad")
+    return FigureSpec(number, stem, quantity, title, symbol, angle,
+                      q.unit.replace("rad", "deg", 1) if angle else q.unit, q.prismatic_unit,
+                      draw)
+
+
 FIGURES = (
-    FigureSpec(1, "fig1_positions", "q", "Desired joint positions", r"$q_d$",
-               True, "deg", "m"),
-    FigureSpec(2, "fig2_velocities", "dq", "Desired joint velocities", r"$\dot q_d$",
-               True, "deg/s", "m/s"),
-    FigureSpec(3, "fig3_deflections", "phi", "Joint deflections",
-               r"$\phi_d = \theta_{m,d} - q_d$", True, "deg", "m"),
-    FigureSpec(4, "fig4_motor_torques", "tau", "Nominal motor torques", r"$\tau_d$",
-               False, "N m", "N"),
-    FigureSpec(5, "fig5_torque_difference", "tau_diff", "Elastic minus rigid torque",
-               r"$\tau_d - \tau_{r,d}$", False, "N m", "N"),
+    _figure(FEEDFORWARD, 1, "fig1_positions", "q", "Desired joint positions", r"$q_d$"),
+    _figure(FEEDFORWARD, 2, "fig2_velocities", "dq", "Desired joint velocities",
+            r"$\dot q_d$"),
+    _figure(FEEDFORWARD, 3, "fig3_deflections", "phi", "Joint deflections",
+            r"$\phi_d = \theta_{m,d} - q_d$"),
+    _figure(FEEDFORWARD, 4, "fig4_motor_torques", "tau", "Nominal motor torques",
+            r"$\tau_d$"),
+    _figure(FEEDFORWARD, 5, "fig5_torque_difference", "tau_diff", "Elastic minus rigid torque",
+            r"$\tau_d - \tau_{r,d}$"),
 )
 ALL = tuple(f.number for f in FIGURES)
 #: The quantities of a feedforward result that the figures draw.
@@ -120,14 +129,12 @@ FEEDFORWARD_DRAWN = tuple(f.quantity for f in FIGURES)
 
 #: The figures of a tracking result (`ejnea track` / `ejnea simulate`).
 TRACK_FIGURES = (
-    FigureSpec(1, "fig1_tracking_error", "e", "Tracking error", r"$e = q_d - q$",
-               True, "deg", "m"),
-    FigureSpec(2, "fig2_tracking_error_log", "e", "Tracking error, log scale", r"$|e|$",
-               True, "deg", "m", draw="log"),
-    FigureSpec(3, "fig3_motor_torques", "tau", "Motor torques", r"$\tau$",
-               False, "N m", "N"),
-    FigureSpec(4, "fig4_link_positions", "q", "Link positions",
-               r"$q$, $q_d$", True, "deg", "m", draw="tracking"),
+    _figure(TRACK, 1, "fig1_tracking_error", "e", "Tracking error", r"$e = q_d - q$"),
+    _figure(TRACK, 2, "fig2_tracking_error_log", "e", "Tracking error, log scale", r"$|e|$",
+            draw="log"),
+    _figure(TRACK, 3, "fig3_motor_torques", "tau", "Motor torques", r"$\tau$"),
+    _figure(TRACK, 4, "fig4_link_positions", "q", "Link positions", r"$q$, $q_d$",
+            draw="tracking"),
 )
 TRACK_ALL = tuple(f.number for f in TRACK_FIGURES)
 #: The quantities of a tracking result that the figures draw.
