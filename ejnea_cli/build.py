@@ -119,6 +119,11 @@ def module_path(directory: Path, part: str) -> Path:
     return directory / module_file(part)
 
 
+def _size_file(module: Path) -> Path:
+    """Beside each module, its size as built: a module of another size is not loaded."""
+    return module.with_name(module.name + ".size")
+
+
 def load_built(directory: Path, key: str, parts=PARTS) -> dict:
     """{kernel: function} of `parts` of the build in `directory`, each module carrying
     the fingerprint `key`; ImportError if one is missing or of another build."""
@@ -127,6 +132,12 @@ def load_built(directory: Path, key: str, parts=PARTS) -> dict:
         path = module_path(directory, part)
         if not path.is_file():
             raise ImportError(f"no {path.name}")
+        try:                            # a file cut short would crash the loader (SIGBUS)
+            whole = int(_size_file(path).read_text()) == path.stat().st_size
+        except (OSError, ValueError):
+            whole = False
+        if not whole:
+            raise ImportError(f"{path} is damaged")
         spec = importlib.util.spec_from_file_location(f"ejnea_kernels_{part}", path)
         module = importlib.util.module_from_spec(spec)
         spec.loader.exec_module(module)
@@ -204,9 +215,19 @@ def build(key: str, directory: Path, parts=PARTS, package: Path = PACKAGE):
             except BlockingIOError:
                 _say("waiting for another process that compiles the kernels...")
                 fcntl.flock(lock, fcntl.LOCK_EX)
-        missing = [p for p in parts if not module_path(directory, p).is_file()]
+        missing = [p for p in parts if not _loads(directory, key, p)]
         if missing:
             _compile(key, directory, missing, package)
+
+
+def _loads(directory, key, part) -> bool:
+    """Whether the part's module is there and loads as one of this build (a damaged or
+    foreign file is compiled again, over it)."""
+    try:
+        load_built(directory, key, (part,))
+        return True
+    except (ImportError, OSError):
+        return False
 
 
 def _compile(key, directory, parts, package):
@@ -255,7 +276,10 @@ def _compile(key, directory, parts, package):
                     failed = lines[-1] if lines else f"exit status {proc.returncode}"
                     break
                 directory.mkdir(exist_ok=True)
-                os.replace(module_path(work, part), module_path(directory, part))
+                built = module_path(work, part)
+                _size_file(built).write_text(str(built.stat().st_size))
+                os.replace(built, module_path(directory, part))
+                os.replace(_size_file(built), _size_file(module_path(directory, part)))
                 done[part] = kernels_in[part]
             if failed:
                 raise BuildError(failed)

@@ -111,7 +111,8 @@ def test_an_edited_kernel_is_compiled_anew_and_the_old_build_refused(tmp_path):
     assert new_key != key and "compiling its kernels" in said
     assert build.module_path(cache / new_key, "io").is_file() and old.is_file()
 
-    shutil.copy(old, build.module_path(cache / new_key, "io"))
+    shutil.copy(old, build.module_path(cache / new_key, "io"))         # with its size
+    shutil.copy(build._size_file(old), build._size_file(build.module_path(cache / new_key, "io")))
     with pytest.raises(ImportError, match="of another build"):
         build.load_built(cache / new_key, new_key, ("io",))
 
@@ -141,6 +142,19 @@ def test_on_a_terminal_the_build_shows_its_progress(tmp_path):
     redraw = "\r\x1b[K"
     assert f"{redraw}ejnea: compiling its kernels for this machine, once: 2 of 2 done, " in text
     assert text.rstrip().split("\n")[-1].startswith(f"{redraw}ejnea: kernels compiled in ")
+
+
+def test_a_damaged_module_is_compiled_again(tmp_path):
+    """A module cut short (a full disk, a copy that failed) is not loaded: the next use
+    compiles it again, over it."""
+    copy, cache = tmp_path / "src" / "ejnea_cli", tmp_path / "cache"
+    shutil.copytree(PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    key, _ = _build_io(copy, cache)
+    module = build.module_path(cache / key, "io")
+    module.write_bytes(module.read_bytes()[:4096])
+    again, said = _build_io(copy, cache)
+    assert again == key and "compiling its kernels" in said
+    assert module.stat().st_size > 4096
 
 
 def test_the_edit_takes_effect_in_what_the_package_writes(tmp_path):
