@@ -21,7 +21,7 @@ _LAZY = {
     "Trajectory": "core.trajectory",
     "ejnea": "core.engine", "ejnea2": "core.engine", "ejnea3": "core.engine",
     "elastic_torques": "core.engine", "rigid_torque": "core.engine",
-    "tau_e_derivatives": "core.engine", "motor_layer": "core.engine",
+    "tau_e_derivatives": "core.engine", "motor_side": "core.engine",
     "spring_torque": "core.engine",
     "crba": "core.control", "ldl": "core.control", "ldl_solve": "core.control",
     "link_acc_jerk": "core.control", "Gains": "core.control",

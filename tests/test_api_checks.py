@@ -98,7 +98,7 @@ def test_the_other_functions_check_their_arguments(lwr):
     with pytest.raises(ValueError, match=r"^D: holds a zero pivot"):
         ldl_solve(L, np.array([1.0, 0.0, 1.0]), np.ones(3))
     with pytest.raises(ValueError, match=r"^dq: expected shape \(3, 7\) like q, got \(2, 7\)"):
-        ej.motor_layer(lwr, np.zeros((3, 7)), np.zeros((2, 7)), *np.zeros((4, 3, 7)))
+        ej.motor_side(lwr, np.zeros((3, 7)), np.zeros((2, 7)), *np.zeros((4, 3, 7)))
     with pytest.raises(ValueError, match=r"^tip_wrench: expected shape \(6,\)"):
         ej.ejnea(lwr, *np.zeros((5, 7)), tip_wrench=[1, 2, 3])
     with pytest.raises(ValueError, match=r"^qs: expected q, q', q''"):

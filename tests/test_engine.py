@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from numba import njit
 
-from ejnea_cli.core.engine import (ejnea, ejnea2, ejnea3, elastic_torques, motor_layer, rigid_torque,
+from ejnea_cli.core.engine import (ejnea, ejnea2, ejnea3, elastic_torques, motor_side, rigid_torque,
                               tau_e_derivatives)
 from ejnea_cli.core.kernels import LANES, REDUCED, STRETCH, _cos_sin_lanes, cos_sin
 from ejnea_cli.core.model import PRISMATIC, rot_x, rot_z
@@ -147,12 +147,12 @@ def test_stiff_joints_give_the_rigid_torque(rng):
     np.testing.assert_allclose(errs[1:] / errs[:-1], 1e-2, rtol=1e-3)
 
 
-def test_motor_layer_equations(rng):
+def test_motor_side_equations(rng):
     """(7)-(10), (42)-(43) with tau_e from the link side."""
     robot = random_robot(rng, 4)
     qs = random_motion(rng, 4, 10)
     tau_e, dtau_e, ddtau_e = elastic_torques(robot, *qs)
-    theta_m, dtheta_m, ddtheta_m, tau = motor_layer(robot, *qs[:3], tau_e, dtau_e, ddtau_e)
+    theta_m, dtheta_m, ddtheta_m, tau, _ = motor_side(robot, *qs[:3], tau_e, dtau_e, ddtau_e)
     np.testing.assert_allclose(robot.K * (theta_m - qs[0]), tau_e, rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(robot.B * ddtheta_m + robot.K * (theta_m - qs[0]), tau, rtol=1e-9)
 
@@ -197,7 +197,7 @@ def test_tau_d_in_one_call_equals_the_two_stage_path(rng, T):
     robot = random_robot(rng, 5, (1,))
     qs = random_motion(rng, 5, T)
     wrench = rng.normal(size=6)
-    two_stage = motor_layer(robot, *qs[:3], *elastic_torques(robot, *qs, tip_wrench=wrench))[3]
+    two_stage = motor_side(robot, *qs[:3], *elastic_torques(robot, *qs, tip_wrench=wrench))[3]
     np.testing.assert_allclose(ejnea(robot, *qs, tip_wrench=wrench), two_stage, rtol=0,
                                atol=1e-13 * np.abs(two_stage).max())
 

@@ -12,7 +12,7 @@ from click.testing import CliRunner
 import ejnea_cli
 from ejnea_cli.app.cli import main
 from ejnea_cli.control import Gains, run
-from ejnea_cli.core.engine import elastic_torques, motor_layer, spring_torque
+from ejnea_cli.core.engine import elastic_torques, motor_side, spring_torque
 from ejnea_cli.core.model import rot_x, rot_z
 
 from conftest import LWR, LWR_TRAJ, PLANAR, PLANAR_TRAJ, random_motion
@@ -159,7 +159,7 @@ def test_nonlinear_spring_motor_side_against_sympy_2r():
     robot = ejnea_cli.load_robot(spec)
     qs = random_motion(np.random.default_rng(9), 2, 6)
     tau_e, dtau_e, ddtau_e = elastic_torques(robot, *qs)
-    theta_m, dtheta_m, ddtheta_m, tau = motor_layer(robot, *qs[:3], tau_e, dtau_e, ddtau_e)
+    theta_m, dtheta_m, ddtheta_m, tau, _ = motor_side(robot, *qs[:3], tau_e, dtau_e, ddtau_e)
     t = sp.symbols("t")
     phi_f = sp.Function("phi")(t)
     k1s, k3s, T0, T1, T2 = sp.symbols("k1 k3 T0 T1 T2")

@@ -49,7 +49,7 @@ import sympy as sp
 from sympy.polys.domains import QQ
 from sympy.polys.rings import xring
 
-from ejnea_cli.core.engine import ejnea, elastic_torques, motor_layer, rigid_torque
+from ejnea_cli.core.engine import ejnea, elastic_torques, motor_side, rigid_torque
 from ejnea_cli.core.model import from_dh
 
 RTOL = 1e-9
@@ -343,12 +343,12 @@ def _close(actual, expected, what):
 
 def _engine_all(robot, q, dq, ddq, d3q, d4q):
     tau_e, dtau_e, ddtau_e = elastic_torques(robot, q, dq, ddq, d3q, d4q)
-    theta_m, _, _, tau = motor_layer(robot, q, dq, ddq, tau_e, dtau_e, ddtau_e)
+    theta_m, _, _, tau, _ = motor_side(robot, q, dq, ddq, tau_e, dtau_e, ddtau_e)
     return {
         "tau_e": tau_e,
         "dtau_e": dtau_e,
         "ddtau_e": ddtau_e,
-        "tau_motor_layer": tau,
+        "tau_motor_side": tau,
         "tau_d": ejnea(robot, q, dq, ddq, d3q, d4q),
         "theta_m": theta_m,
         "tau_rigid": rigid_torque(robot, q, dq, ddq),
@@ -356,7 +356,7 @@ def _engine_all(robot, q, dq, ddq, d3q, d4q):
 
 
 _COMPARED = [("tau_e", "tau_e"), ("dtau_e", "dtau_e"), ("ddtau_e", "ddtau_e"),
-             ("tau_d", "tau_d"), ("tau_motor_layer", "tau_d"), ("theta_m", "theta_m"),
+             ("tau_d", "tau_d"), ("tau_motor_side", "tau_d"), ("theta_m", "theta_m"),
              ("tau_rigid", "tau_rigid")]
 
 ROBOT_NAMES = list(ROBOTS)

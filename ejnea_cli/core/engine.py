@@ -180,11 +180,6 @@ def _motor_side(robot: Robot, *arrays) -> np.ndarray:
     return out
 
 
-def motor_layer(robot: Robot, q, dq, ddq, tau_e, dtau_e, ddtau_e):
-    """Motor side (7)-(10), (42)-(43): theta_m, theta_m', theta_m'' and tau, shaped like q."""
-    return motor_side(robot, q, dq, ddq, tau_e, dtau_e, ddtau_e)[:4]
-
-
 def ejnea(robot: Robot, q, dq, ddq, d3q, d4q, tip_wrench=None) -> np.ndarray:
     """tau_d = EJNEA(q_d, q_d', q_d'', q_d''', q_d'''') (44), shaped like q."""
     N = robot.N
