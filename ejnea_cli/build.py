@@ -95,11 +95,17 @@ def fingerprint(package: Path = PACKAGE, cpu: str | None = None) -> str:
     import numpy
     for part in (sys.version, sys.platform, platform.machine(),
                  importlib.machinery.EXTENSION_SUFFIXES[0], numpy.__version__,
-                 _version("numba"), _version("llvmlite"), cpu,
-                 os.environ.get("NUMBA_CPU_FEATURES", ""),
+                 _version("numba"), _version("llvmlite"), cpu, _numba_settings(),
                  _host_cpu() if cpu == "host" else ""):
         h.update(part.encode() + b"\0")
     return h.hexdigest()[:16]
+
+
+def _numba_settings() -> str:
+    """numba's settings that change what it compiles (NUMBA_OPT, NUMBA_CPU_FEATURES, ...):
+    a build made with them is another build."""
+    return " ".join(f"{k}={v}" for k, v in sorted(os.environ.items())
+                    if k.startswith("NUMBA_") and k not in ("NUMBA_CACHE_DIR", "NUMBA_CPU_NAME"))
 
 
 def fingerprint_number(key: str) -> int:
@@ -108,20 +114,28 @@ def fingerprint_number(key: str) -> int:
 
 
 def cache_dir() -> Path:
-    """Where builds are kept: EJNEA_CACHE_DIR, else the user's cache directory."""
+    """Where builds are kept: EJNEA_CACHE_DIR, else the user's cache directory
+    (XDG_CACHE_HOME if absolute, as the XDG rules say; with no home directory, one of
+    the user's own in the temporary directory)."""
     if os.environ.get("EJNEA_CACHE_DIR"):
-        return Path(os.environ["EJNEA_CACHE_DIR"])
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "ejnea"
+        return Path(os.path.abspath(os.environ["EJNEA_CACHE_DIR"]))
+    xdg, home = os.environ.get("XDG_CACHE_HOME", ""), os.path.expanduser("~")
+    if os.path.isabs(xdg):
+        return Path(xdg) / "ejnea"
+    if os.path.isabs(home):
+        return Path(home) / ".cache" / "ejnea"
+    import tempfile
+    return Path(tempfile.gettempdir()) / f"ejnea-cache-{os.getuid()}"
 
 
 def module_path(directory: Path, part: str) -> Path:
     return directory / module_file(part)
 
 
-def _size_file(module: Path) -> Path:
-    """Beside each module, its size as built: a module of another size is not loaded."""
-    return module.with_name(module.name + ".size")
+def _stamp(module: Path) -> Path:
+    """Beside each module, its size as built and its build's fingerprint: a module of
+    another size or build is not loaded."""
+    return module.with_name(module.name + ".stamp")
 
 
 def load_built(directory: Path, key: str, parts=PARTS) -> dict:
@@ -132,12 +146,15 @@ def load_built(directory: Path, key: str, parts=PARTS) -> dict:
         path = module_path(directory, part)
         if not path.is_file():
             raise ImportError(f"no {path.name}")
-        try:                            # a file cut short would crash the loader (SIGBUS)
-            whole = int(_size_file(path).read_text()) == path.stat().st_size
+        try:            # a file cut short would crash the loader (SIGBUS): checked first
+            size, of = _stamp(path).read_text().split()
+            whole = int(size) == path.stat().st_size
         except (OSError, ValueError):
-            whole = False
+            whole, of = False, None
         if not whole:
             raise ImportError(f"{path} is damaged")
+        if of != key:
+            raise ImportError(f"{path} is of another build")
         spec = importlib.util.spec_from_file_location(f"ejnea_kernels_{part}", path)
         module = importlib.util.module_from_spec(spec)
         spec.loader.exec_module(module)
@@ -167,6 +184,21 @@ def _just_in_time(key: str, why: str) -> dict:
             for name, (module, _, _) in KERNELS.items()}
 
 
+def _remember(failed: Path, reason: str):
+    """Keep why a build failed, so that the next run does not spend its minutes again."""
+    try:
+        failed.write_text(reason + "\n")
+    except OSError:
+        pass
+
+
+def _read_reason(failed: Path) -> str:
+    try:
+        return failed.read_text().strip()[:300] or "no reason kept"
+    except OSError:
+        return "no reason kept"
+
+
 _LOADED = {}
 
 
@@ -176,17 +208,26 @@ def kernels() -> tuple[dict, bool, str]:
     if _LOADED:
         return _LOADED["k"]
     key = fingerprint()
+    directory = cache_dir() / key
+    failed = directory.with_name(f"{key}.failed")      # a build that failed, not repeated
     if os.environ.get("EJNEA_JIT"):
         found = _just_in_time(key, ""), False, key
+    elif failed.is_file():
+        found = _just_in_time(key, f"the kernels could not be compiled ahead of time here "
+                              f"({_read_reason(failed)}; remove {failed} to try again)"), \
+            False, key
     else:
-        directory = cache_dir() / key
         try:
             found = load_built(directory, key), True, key
-        except ImportError:
+        except (ImportError, OSError):
             try:
                 build(key, directory)
                 found = load_built(directory, key), True, key
-            except (BuildError, ImportError) as e:
+            except BuildError as e:
+                _remember(failed, str(e))
+                found = _just_in_time(key, f"the kernels could not be compiled ahead of time "
+                                      f"({e})"), False, key
+            except ImportError as e:
                 found = _just_in_time(key, f"the kernels could not be compiled ahead of time "
                                       f"({e})"), False, key
     _LOADED["k"] = found
@@ -217,7 +258,10 @@ def build(key: str, directory: Path, parts=PARTS, package: Path = PACKAGE):
                 fcntl.flock(lock, fcntl.LOCK_EX)
         missing = [p for p in parts if not _loads(directory, key, p)]
         if missing:
-            _compile(key, directory, missing, package)
+            try:
+                _compile(key, directory, missing, package)
+            except OSError as e:
+                raise BuildError(f"{e.filename or directory}: {e.strerror or e}") from e
 
 
 def _loads(directory, key, part) -> bool:
@@ -252,17 +296,18 @@ def _compile(key, directory, parts, package):
                    max(COST[p] for p in parts))
     start = time.monotonic()
     _say(f"compiling its kernels for this machine, once (about {_duration(estimate)} on "
-         f"{_cores_text(min(cores, len(parts)))}; later runs start at once)" + ("" if tty else "..."),
-         end="" if tty else "\n")
+         f"{_cores_text(min(cores, len(parts)))}; later runs start at once)"
+         + ("" if tty else "..."), end="" if tty else "\n")
     try:
         while todo or running:
             while todo and len(running) < cores:
                 part = todo.pop(0)
                 log = open(work / f"{part}.log", "w+")
-                running[part] = (subprocess.Popen(
-                    [sys.executable, "-m", "ejnea_cli.exports", part, str(work), str(fingerprint_number(key)),
-                     target_cpu()],
-                    env=env, stdout=subprocess.DEVNULL, stderr=log, stdin=subprocess.DEVNULL,
+                running[part] = (subprocess.Popen(      # -P: no directory before the package
+                    [sys.executable, "-P", "-m", "ejnea_cli.exports", part, str(work),
+                     str(fingerprint_number(key)), target_cpu()],
+                    cwd=work, env=env, stdout=subprocess.DEVNULL, stderr=log,
+                    stdin=subprocess.DEVNULL,
                     preexec_fn=_die_with_parent if sys.platform == "linux" else None), log)
             time.sleep(0.2)
             for part, (proc, log) in list(running.items()):
@@ -273,13 +318,9 @@ def _compile(key, directory, parts, package):
                 lines = [ln for ln in log.read().splitlines() if ln.strip()]
                 log.close()
                 if proc.returncode != 0 or not module_path(work, part).is_file():
-                    failed = lines[-1] if lines else f"exit status {proc.returncode}"
+                    failed = _reason(lines, proc.returncode)
                     break
-                directory.mkdir(exist_ok=True)
-                built = module_path(work, part)
-                _size_file(built).write_text(str(built.stat().st_size))
-                os.replace(built, module_path(directory, part))
-                os.replace(_size_file(built), _size_file(module_path(directory, part)))
+                _keep(module_path(work, part), module_path(directory, part), key)
                 done[part] = kernels_in[part]
             if failed:
                 raise BuildError(failed)
@@ -313,6 +354,39 @@ def _prune(newest: Path):
     for old in builds[KEEP:]:
         shutil.rmtree(old, ignore_errors=True)
         old.with_name(old.name + ".lock").unlink(missing_ok=True)
+
+
+def _keep(built: Path, module: Path, key: str):
+    """Move a built module into its build's directory with its stamp, on disk for good
+    before they take their names (a crash leaves the old files or the new, whole)."""
+    module.parent.mkdir(exist_ok=True)
+    stamp = _stamp(built)
+    stamp.write_text(f"{built.stat().st_size} {key}\n")
+    for f in (built, stamp):
+        fd = os.open(f, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+    os.replace(built, module)
+    os.replace(stamp, _stamp(module))
+    fd = os.open(module.parent, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _reason(lines, returncode) -> str:
+    """The line of a compiler's log that says why it failed."""
+    cpu = target_cpu()
+    if cpu != "host" and any("not a recognized processor" in ln for ln in lines):
+        return f"NUMBA_CPU_NAME={cpu} names no CPU that LLVM knows"
+    for mark in ("fatal error", " error: ", "compiler"):    # the compiler's own words first
+        for ln in lines:
+            if mark in ln and not ln.lstrip().startswith("#"):
+                return ln.strip()[:300]
+    return lines[-1].strip()[:300] if lines else f"exit status {returncode}"
 
 
 def _die_with_parent():

@@ -112,7 +112,7 @@ def test_an_edited_kernel_is_compiled_anew_and_the_old_build_refused(tmp_path):
     assert build.module_path(cache / new_key, "io").is_file() and old.is_file()
 
     shutil.copy(old, build.module_path(cache / new_key, "io"))         # with its size
-    shutil.copy(build._size_file(old), build._size_file(build.module_path(cache / new_key, "io")))
+    shutil.copy(build._stamp(old), build._stamp(build.module_path(cache / new_key, "io")))
     with pytest.raises(ImportError, match="of another build"):
         build.load_built(cache / new_key, new_key, ("io",))
 
@@ -328,3 +328,84 @@ def test_old_builds_are_pruned_to_the_newest_few(tmp_path):
     assert kept == [".build-x"] + [f"{k:016x}" for k in range(3, build.KEEP + 3)] + \
         [newest.name]
     assert not (tmp_path / f"{0:016x}.lock").exists()
+
+
+FORMAT_WITH_THE_BUILD = r"""
+import sys
+from pathlib import Path
+import numpy as np
+from ejnea_cli import build
+from ejnea_cli.io.results import _piece_arrays
+k = build.load_built(Path(sys.argv[1]), sys.argv[2], ("io",))["format_kernel"]
+pieces, starts = _piece_arrays(["", ""], 1)
+buf, ends = np.empty(64, np.uint8), np.empty(1, np.int64)
+k(np.array([[0.5]]).view(np.uint64), pieces, starts, buf, ends)
+print(bytes(buf[:ends[0]]).decode())
+"""
+
+
+def test_a_package_in_the_working_directory_does_not_get_into_the_build(tmp_path):
+    """Building from a directory that holds another (edited) ejnea_cli: the build is of
+    the package whose fingerprint it carries, not of the one the compilers' working
+    directory would put first on their path."""
+    copy, cache = tmp_path / "src" / "ejnea_cli", tmp_path / "cache"
+    shutil.copytree(PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    other = tmp_path / "elsewhere" / "ejnea_cli"
+    shutil.copytree(PACKAGE, other, ignore=shutil.ignore_patterns("__pycache__"))
+    source = other / "io" / "kernels.py"
+    source.write_text(source.read_text().replace('"0.-+e"', '"0,-+e"'))
+    p = subprocess.run([sys.executable, "-c", BUILD_IO, str(copy), str(cache)],
+                       cwd=other.parent, capture_output=True, text=True, timeout=300,
+                       env={**os.environ, "PYTHONPATH": str(copy.parent)})
+    assert p.returncode == 0, p.stderr
+    key = p.stdout.strip()
+    p = subprocess.run([sys.executable, "-c", FORMAT_WITH_THE_BUILD, str(cache / key), key],
+                       cwd=tmp_path, capture_output=True, text=True, timeout=300,
+                       env={**os.environ, "PYTHONPATH": str(copy.parent), "EJNEA_JIT": "1"})
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.strip() == "0.5"
+
+
+def test_a_build_that_fails_says_why_once_and_is_not_tried_again(tmp_path):
+    """An impossible build (a CPU that LLVM does not know): one line says why and that
+    numba's JIT takes over; the next run does not spend the compile again, and says
+    how to retry."""
+    code = "from ejnea_cli.core import compiled; print(compiled.AHEAD_OF_TIME)"
+    env = {**os.environ, "EJNEA_CACHE_DIR": str(tmp_path / "cache"), "PYTHONPATH": str(ROOT),
+           "NUMBA_CPU_NAME": "no-such-cpu"}
+    env.pop("EJNEA_JIT", None)
+    first = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env,
+                           capture_output=True, text=True, timeout=600)
+    assert first.returncode == 0 and first.stdout.strip() == "False", first.stderr
+    ours = [ln for ln in first.stderr.splitlines() if ln.startswith("ejnea: ")]  # LLVM also
+    said = ours                                                   # warns of the CPU's name
+    assert said[0].startswith("ejnea: compiling its kernels") and len(said) == 2, said
+    assert "NUMBA_CPU_NAME=no-such-cpu names no CPU that LLVM knows" in said[1]
+    again = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env,
+                           capture_output=True, text=True, timeout=600)
+    said = [ln for ln in again.stderr.splitlines() if ln.startswith("ejnea: ")]
+    assert again.returncode == 0 and len(said) == 1, said
+    assert "could not be compiled ahead of time here (NUMBA_CPU_NAME=no-such-cpu" in said[0]
+    assert "to try again)" in said[0]
+
+
+def test_the_cache_is_never_relative(tmp_path, monkeypatch):
+    """No home directory (HOME unset, no passwd entry): a directory of the user's own in
+    the temporary directory, never `./~/.cache`; a relative XDG_CACHE_HOME is ignored, a
+    relative EJNEA_CACHE_DIR made absolute."""
+    monkeypatch.delenv("EJNEA_CACHE_DIR", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", "relative/cache")
+    monkeypatch.setattr(build.os.path, "expanduser", lambda p: p)
+    assert build.cache_dir().is_absolute() and "ejnea-cache-" in build.cache_dir().name
+    monkeypatch.setenv("EJNEA_CACHE_DIR", "here")
+    monkeypatch.chdir(tmp_path)
+    assert build.cache_dir() == tmp_path / "here"
+
+
+def test_numba_settings_that_change_the_code_make_another_build(monkeypatch):
+    before = build.fingerprint()
+    monkeypatch.setenv("NUMBA_OPT", "0")
+    assert build.fingerprint() != before
+    monkeypatch.delenv("NUMBA_OPT")
+    monkeypatch.setenv("NUMBA_CACHE_DIR", "/elsewhere")       # where, not what
+    assert build.fingerprint() == before
