@@ -148,9 +148,7 @@ def elastic_torques(robot: Robot, q, dq, ddq, d3q, d4q, tip_wrench=None):
 
 
 # ---- the motor side (7)-(10), (42)-(43), outside the link recursion -------------------
-# The spring is tau_e = psi(phi), phi = theta_m - q, psi(phi) = K phi + k3 phi^3 + k5 phi^5
-# + ... (strictly increasing; linear when there are no k3, k5, ...), and the motor
-# equation (4b) is  B theta_m'' + F theta_m' + tau_e = tau.
+# (the spring and the motor equation as `kernels` writes them, beside `_spring`)
 
 def spring_torque(robot: Robot, phi) -> np.ndarray:
     """tau_e = psi(phi) for deflections phi, (N,) or (T, N)."""
