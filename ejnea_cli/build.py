@@ -23,6 +23,7 @@ use says so.  Nothing here imports numba unless it compiles.
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib.machinery
 import importlib.util
@@ -146,15 +147,9 @@ def load_built(directory: Path, key: str, parts=PARTS) -> dict:
         path = module_path(directory, part)
         if not path.is_file():
             raise ImportError(f"no {path.name}")
-        try:            # a file cut short would crash the loader (SIGBUS): checked first
-            size, of = _stamp(path).read_text().split()
-            whole = int(size) == path.stat().st_size
-        except (OSError, ValueError):
-            whole, of = False, None
-        if not whole:
-            raise ImportError(f"{path} is damaged")
-        if of != key:
-            raise ImportError(f"{path} is of another build")
+        problem = _stamp_problem(path, key)     # before loading: a file cut short would
+        if problem:                             # crash the loader (SIGBUS)
+            raise ImportError(f"{path} {problem}")
         spec = importlib.util.spec_from_file_location(f"ejnea_kernels_{part}", path)
         module = importlib.util.module_from_spec(spec)
         spec.loader.exec_module(module)
@@ -163,6 +158,18 @@ def load_built(directory: Path, key: str, parts=PARTS) -> dict:
         found.update({name: getattr(module, name) for name, (_, p, _) in KERNELS.items()
                       if p == part})
     return found
+
+
+def _stamp_problem(module: Path, key: str):
+    """None when the module is whole and of the build `key`, by its stamp; else why not."""
+    try:
+        size, of = _stamp(module).read_text().split()
+        whole = int(size) == module.stat().st_size
+    except (OSError, ValueError):
+        return "is damaged"
+    if not whole:
+        return "is damaged"
+    return None if of == key else "is of another build"
 
 
 def _say(text, end="\n"):
@@ -199,39 +206,31 @@ def _read_reason(failed: Path) -> str:
         return "no reason kept"
 
 
-_LOADED = {}
-
-
+@functools.cache
 def kernels() -> tuple[dict, bool, str]:
     """(kernels by name, whether compiled ahead of time, fingerprint), once a process:
     the build of this source for this CPU, built first if there is none."""
-    if _LOADED:
-        return _LOADED["k"]
     key = fingerprint()
     directory = cache_dir() / key
     failed = directory.with_name(f"{key}.failed")      # a build that failed, not repeated
     if os.environ.get("EJNEA_JIT"):
-        found = _just_in_time(key, ""), False, key
-    elif failed.is_file():
-        found = _just_in_time(key, f"the kernels could not be compiled ahead of time here "
-                              f"({_read_reason(failed)}; remove {failed} to try again)"), \
-            False, key
+        return _just_in_time(key, ""), False, key
+    if failed.is_file():                                # a failure kept from an earlier run
+        why = f"here ({_read_reason(failed)}; remove {failed} to try again)"
     else:
         try:
-            found = load_built(directory, key), True, key
+            return load_built(directory, key), True, key
         except (ImportError, OSError):
-            try:
-                build(key, directory)
-                found = load_built(directory, key), True, key
-            except BuildError as e:
+            pass
+        try:
+            build(key, directory)
+            return load_built(directory, key), True, key
+        except (BuildError, ImportError) as e:
+            if isinstance(e, BuildError):
                 _remember(failed, str(e))
-                found = _just_in_time(key, f"the kernels could not be compiled ahead of time "
-                                      f"({e})"), False, key
-            except ImportError as e:
-                found = _just_in_time(key, f"the kernels could not be compiled ahead of time "
-                                      f"({e})"), False, key
-    _LOADED["k"] = found
-    return found
+            why = f"({e})"
+    return _just_in_time(key, f"the kernels could not be compiled ahead of time {why}"), \
+        False, key
 
 
 # ---- the build -----------------------------------------------------------------------
@@ -256,22 +255,12 @@ def build(key: str, directory: Path, parts=PARTS, package: Path = PACKAGE):
             except BlockingIOError:
                 _say("waiting for another process that compiles the kernels...")
                 fcntl.flock(lock, fcntl.LOCK_EX)
-        missing = [p for p in parts if not _loads(directory, key, p)]
+        missing = [p for p in parts if _stamp_problem(module_path(directory, p), key)]
         if missing:
             try:
                 _compile(key, directory, missing, package)
             except OSError as e:
                 raise BuildError(f"{e.filename or directory}: {e.strerror or e}") from e
-
-
-def _loads(directory, key, part) -> bool:
-    """Whether the part's module is there and loads as one of this build (a damaged or
-    foreign file is compiled again, over it)."""
-    try:
-        load_built(directory, key, (part,))
-        return True
-    except (ImportError, OSError):
-        return False
 
 
 def _compile(key, directory, parts, package):

@@ -76,3 +76,24 @@ def shown(quoted, printed) -> bool:
         if m and all(float(v) <= b for v, b in zip(m.groups(), bounds)):
             return True
     return False
+
+
+def on_a_terminal(cmd, **kw):
+    """(the finished process, what it wrote to stderr) of `cmd` whose stderr is a
+    pseudo-terminal."""
+    import pty
+    import subprocess
+    master, slave = pty.openpty()
+    p = subprocess.run(cmd, stderr=slave, stdout=subprocess.PIPE, timeout=300, **kw)
+    os.close(slave)
+    seen = b""
+    while True:
+        try:
+            chunk = os.read(master, 65536)
+        except OSError:              # the terminal's other side is closed: all read
+            break
+        if not chunk:
+            break
+        seen += chunk
+    os.close(master)
+    return p, seen

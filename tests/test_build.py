@@ -15,7 +15,7 @@ import threading
 import numpy as np
 import pytest
 
-from conftest import LWR, ROOT
+from conftest import LWR, ROOT, on_a_terminal
 from ejnea_cli import build
 from ejnea_cli.core import compiled, kernels
 
@@ -51,8 +51,7 @@ def test_the_sources_are_every_file_the_kernels_are_compiled_from():
 
 
 def test_the_fingerprint_changes_with_each_source_and_the_target(tmp_path):
-    copy = tmp_path / "ejnea_cli"
-    shutil.copytree(PACKAGE, copy)
+    copy = _package_copy(tmp_path)
     before = build.fingerprint(copy)
     assert before == build.fingerprint(PACKAGE)       # contents, not places
     for name in build.SOURCES:
@@ -79,6 +78,13 @@ print(key)
 """
 
 
+def _package_copy(tmp_path):
+    """A copy of the package's source in tmp_path/src (its own fingerprint's sources)."""
+    copy = tmp_path / "src" / "ejnea_cli"
+    shutil.copytree(PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    return copy
+
+
 def _build_io(copy, cache):
     """Build the io part of the package at `copy` in `cache`, in a fresh process that
     imports that package: (fingerprint, what it said on stderr)."""
@@ -94,8 +100,7 @@ def test_an_edited_kernel_is_compiled_anew_and_the_old_build_refused(tmp_path):
     becomes a comma): the edited source has another fingerprint, so it is built anew in
     a directory of its own, and the old module put in the new one's place is refused
     (it carries the old fingerprint)."""
-    copy, cache = tmp_path / "src" / "ejnea_cli", tmp_path / "cache"
-    shutil.copytree(PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    copy, cache = _package_copy(tmp_path), tmp_path / "cache"
     key, said = _build_io(copy, cache)
     lines = said.strip().splitlines()          # in a pipe: a line as it starts and ends
     assert len(lines) == 2, said
@@ -119,24 +124,9 @@ def test_an_edited_kernel_is_compiled_anew_and_the_old_build_refused(tmp_path):
 
 def test_on_a_terminal_the_build_shows_its_progress(tmp_path):
     """On a terminal the notice is one line redrawn with the kernels done and the time."""
-    import pty
-    copy, cache = tmp_path / "src" / "ejnea_cli", tmp_path / "cache"
-    shutil.copytree(PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__"))
-    master, slave = pty.openpty()
-    p = subprocess.run([sys.executable, "-c", BUILD_IO, str(copy), str(cache)],
-                       cwd=copy.parent, stderr=slave, stdout=subprocess.PIPE, timeout=300,
-                       env={**os.environ, "PYTHONPATH": str(copy.parent)})
-    os.close(slave)
-    seen = b""
-    while True:
-        try:
-            chunk = os.read(master, 65536)
-        except OSError:              # the other side is closed: all read
-            break
-        if not chunk:
-            break
-        seen += chunk
-    os.close(master)
+    copy, cache = _package_copy(tmp_path), tmp_path / "cache"
+    p, seen = on_a_terminal([sys.executable, "-c", BUILD_IO, str(copy), str(cache)],
+                            cwd=copy.parent, env={**os.environ, "PYTHONPATH": str(copy.parent)})
     assert p.returncode == 0
     text = seen.decode().replace("\r\n", "\n")
     redraw = "\r\x1b[K"
@@ -147,8 +137,7 @@ def test_on_a_terminal_the_build_shows_its_progress(tmp_path):
 def test_a_damaged_module_is_compiled_again(tmp_path):
     """A module cut short (a full disk, a copy that failed) is not loaded: the next use
     compiles it again, over it."""
-    copy, cache = tmp_path / "src" / "ejnea_cli", tmp_path / "cache"
-    shutil.copytree(PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    copy, cache = _package_copy(tmp_path), tmp_path / "cache"
     key, _ = _build_io(copy, cache)
     module = build.module_path(cache / key, "io")
     module.write_bytes(module.read_bytes()[:4096])
@@ -161,8 +150,7 @@ def test_the_edit_takes_effect_in_what_the_package_writes(tmp_path):
     """The edited io kernel of a copy, through the package's own writer: `kernels()`
     with EJNEA_JIT (numba compiles just that kernel, seconds) against the built
     original, which formats with a point."""
-    copy = tmp_path / "src" / "ejnea_cli"
-    shutil.copytree(PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    copy = _package_copy(tmp_path)
     source = copy / "io" / "kernels.py"
     source.write_text(source.read_text().replace('"0.-+e"', '"0,-+e"'))
     write = ("import numpy as np; from ejnea_cli.io.results import format_bytes; "
@@ -348,8 +336,7 @@ def test_a_package_in_the_working_directory_does_not_get_into_the_build(tmp_path
     """Building from a directory that holds another (edited) ejnea_cli: the build is of
     the package whose fingerprint it carries, not of the one the compilers' working
     directory would put first on their path."""
-    copy, cache = tmp_path / "src" / "ejnea_cli", tmp_path / "cache"
-    shutil.copytree(PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    copy, cache = _package_copy(tmp_path), tmp_path / "cache"
     other = tmp_path / "elsewhere" / "ejnea_cli"
     shutil.copytree(PACKAGE, other, ignore=shutil.ignore_patterns("__pycache__"))
     source = other / "io" / "kernels.py"

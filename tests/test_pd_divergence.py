@@ -1,8 +1,6 @@
 """The motor-side PD controller against the engine's own quantities, runs that diverge,
 the fastest elastic mode against the plant's linearisation, and the command line's units,
 warnings and progress (issue 17)."""
-import os
-import pty
 import subprocess
 import sys
 
@@ -19,7 +17,7 @@ from ejnea_cli.core.engine import rigid_torque
 from ejnea_cli.core.nominal import feedforward
 from ejnea_cli.io.reading import read_result
 
-from conftest import (LWR, LWR_TRAJ, PLANAR, PLANAR_TRAJ, random_robot)
+from conftest import LWR, LWR_TRAJ, PLANAR, PLANAR_TRAJ, on_a_terminal, random_robot
 
 DEG = np.pi / 180
 
@@ -244,21 +242,7 @@ def test_bad_pd_and_divergence_options(tmp_path, args, fragment):
 def _on_a_terminal(args):
     """(the finished process, what it wrote to stderr) of `ejnea ARGS` whose stderr is a
     pseudo-terminal."""
-    master, slave = pty.openpty()
-    p = subprocess.run([sys.executable, "-m", "ejnea_cli"] + args, stderr=slave,
-                       stdout=subprocess.PIPE, timeout=300)
-    os.close(slave)
-    seen = b""
-    while True:
-        try:
-            chunk = os.read(master, 65536)
-        except OSError:              # the terminal's other side is closed: all read
-            break
-        if not chunk:
-            break
-        seen += chunk
-    os.close(master)
-    return p, seen
+    return on_a_terminal([sys.executable, "-m", "ejnea_cli"] + args)
 
 
 def test_progress_bar_on_a_terminal_only(tmp_path):

@@ -5,6 +5,6 @@ from ..build import kernels
 from ..exports import KERNELS
 
 _BUILT, AHEAD_OF_TIME, FINGERPRINT = kernels()
-__all__ = ["AHEAD_OF_TIME", "FINGERPRINT",
-           *(name for name, (module, _, _) in KERNELS.items() if module.startswith("core."))]
-globals().update({name: _BUILT[name] for name in __all__[2:]})
+_NAMES = [name for name, (module, _, _) in KERNELS.items() if module.startswith("core.")]
+globals().update({name: _BUILT[name] for name in _NAMES})
+__all__ = ["AHEAD_OF_TIME", "FINGERPRINT", *_NAMES]
